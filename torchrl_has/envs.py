@@ -1,0 +1,457 @@
+"""Environments for HAS: the four gymnasium-robotics Fetch tasks and a 2-D point-mass toy.
+
+Every environment built by :func:`make_env` exposes the same float32 keys, so that
+the rest of the library (policies, discriminator, hindsight relabelling) never needs
+to know which task it runs on:
+
+* ``"observation"``: ``cat(state, desired_goal)``, what the agent sees;
+* ``"state"``: the goal-free observation (Fetch's raw ``observation`` vector, the
+  toy's position), which the skill discriminator reads;
+* ``"achieved_goal"`` / ``"desired_goal"``: the goal-space vectors;
+* ``"is_success"``: a per-env scalar (shape = env batch shape);
+* ``"reward"`` (``[*batch, 1]``), ``"done"`` / ``"terminated"`` / ``"truncated"``
+  (``[*batch, 1]`` bool), ``"step_count"`` (:class:`~torchrl.envs.StepCounter`) and
+  ``"is_init"`` (:class:`~torchrl.envs.InitTracker`).
+
+The reward follows the paper's sparse convention: ``-reward_scale`` on every step
+unless the goal condition holds, then ``0``. :func:`goal_reward` recomputes it from
+goals, for hindsight relabelling.
+
+Observation normalisation is deliberately left out: the networks normalise their
+inputs themselves.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import (
+    CatTensors,
+    Compose,
+    DoubleToFloat,
+    EnvBase,
+    InitTracker,
+    ParallelEnv,
+    RenameTransform,
+    RewardScaling,
+    SerialEnv,
+    StepCounter,
+    Transform,
+    TransformedEnv,
+)
+
+__all__ = [
+    "FETCH_TASKS",
+    "TASKS",
+    "PointMassEnv",
+    "goal_reward",
+    "goal_threshold",
+    "make_env",
+]
+
+FETCH_TASKS: tuple[str, ...] = ("FetchReach", "FetchPush", "FetchPickAndPlace", "FetchSlide")
+TASKS: tuple[str, ...] = FETCH_TASKS + ("PointMass",)
+
+# The gymnasium-robotics version suffix of the MuJoCo (not mujoco-py) Fetch tasks.
+_FETCH_VERSION = "v4"
+# ``distance_threshold`` of all four Fetch tasks in gymnasium_robotics/envs/fetch/*.py.
+_FETCH_DISTANCE_THRESHOLD = 0.05
+
+
+def _canonical_task(task: str) -> str:
+    """Maps ``"FetchPush"`` / ``"FetchPush-v4"`` / ``"PointMass"`` to its name in :data:`TASKS`."""
+    if isinstance(task, str):
+        if task in TASKS:
+            return task
+        name, sep, version = task.rpartition("-")
+        if sep and version == _FETCH_VERSION and name in FETCH_TASKS:
+            return name
+    raise ValueError(
+        f"task must be one of {TASKS} (a Fetch task may carry its gymnasium-robotics "
+        f"suffix, e.g. 'FetchPush-{_FETCH_VERSION}'); got {task!r}."
+    )
+
+
+def goal_threshold(task: str) -> float:
+    """Returns the distance under which a task counts its goal as reached.
+
+    Args:
+        task: a name from :data:`TASKS`, or a Fetch id such as ``"FetchPush-v4"``.
+
+    Returns:
+        Fetch's ``distance_threshold`` (0.05 for all four tasks) or the default goal
+        radius of :class:`PointMassEnv`.
+
+    Example:
+        >>> goal_threshold("FetchPush-v4")
+        0.05
+    """
+    task = _canonical_task(task)
+    if task == "PointMass":
+        return PointMassEnv.DEFAULT_GOAL_RADIUS
+    return _FETCH_DISTANCE_THRESHOLD
+
+
+def goal_reward(
+    achieved_goal: torch.Tensor,
+    desired_goal: torch.Tensor,
+    task: str,
+    reward_scale: float = 0.1,
+    *,
+    threshold: float | None = None,
+) -> torch.Tensor:
+    """Recomputes the env's sparse reward from goals (for hindsight relabelling).
+
+    The reward is ``-reward_scale * (||achieved_goal - desired_goal|| > threshold)``,
+    exactly what the envs built by :func:`make_env` return. (PointMass matches bit for bit;
+    Fetch computes its distance in float64 before the float32 cast, so a distance
+    within ~1e-7 of the threshold could in principle round the other way.)
+
+    Args:
+        achieved_goal: ``[..., goal_dim]`` achieved goals.
+        desired_goal: ``[..., goal_dim]`` desired goals (broadcastable to ``achieved_goal``).
+        task: a name from :data:`TASKS` or a Fetch id such as ``"FetchPush-v4"``.
+        reward_scale: the ``reward_scale`` the env was built with.
+        threshold: overrides the task's goal threshold (needed when a
+            :class:`PointMassEnv` was built with a non-default ``goal_radius``).
+
+    Returns:
+        A ``[..., 1]`` float32 tensor with values in ``{-reward_scale, 0}``.
+
+    Example:
+        >>> ag = torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, 0.01]])
+        >>> goal_reward(ag, torch.zeros(3), "FetchReach").squeeze(-1)
+        tensor([0., 0.])
+        >>> goal_reward(torch.ones(2), torch.zeros(2), "PointMass")
+        tensor([-0.1000])
+    """
+    if threshold is None:
+        threshold = goal_threshold(task)
+    else:
+        _canonical_task(task)  # still validate the task name
+    distance = torch.linalg.vector_norm(achieved_goal - desired_goal, dim=-1, keepdim=True)
+    # -1 scaled in float32, as RewardScaling does in the env, so values match bit for bit.
+    scale = torch.tensor(reward_scale, dtype=torch.float32, device=distance.device)
+    return torch.where(distance > threshold, -scale, torch.zeros((), device=distance.device))
+
+
+class PointMassEnv(EnvBase):
+    """A batched 2-D point mass that must reach a goal disc: a fast toy for the HAS pipeline.
+
+    The position lives in ``[-1, 1]^2`` (clipped), starts uniformly within
+    ``±start_noise`` of the origin and moves by ``step_size * action`` with
+    ``action in [-1, 1]^2``. An episode *terminates* when the point is within
+    ``goal_radius`` of the goal (reward ``0``, ``is_success = 1``); every other step
+    gives reward ``-1``. After ``max_steps`` steps without success the episode is
+    *truncated*. Like Fetch, the raw reward is ``-1/0``; :func:`make_env` scales it by
+    ``reward_scale``.
+
+    With the defaults (goal ``(0.4, 0.4)``, ``goal_radius=0.15``, ``step_size=0.1``,
+    ``max_steps=30``), a uniformly random policy succeeds in about 9% of episodes
+    (measured: 8.7% over 30,000 episodes), so there is a reward signal to explore
+    with, but the task is far from solved (a good policy needs 5 steps).
+
+    All state (position, goal, step counter) is kept in tensors of shape
+    ``batch_size``; steps and (partial) resets are vectorised. A reset with a
+    ``"_reset"`` mask only resets the masked envs. Randomness comes from a
+    ``torch.Generator`` seeded by :meth:`set_seed`.
+
+    Output keys: ``"state"`` and ``"achieved_goal"`` (the position, 2),
+    ``"desired_goal"`` (2), ``"observation"`` (``cat(position, goal)``, 4),
+    ``"is_success"`` (shape ``batch_size``; 0 after a reset: success is a property of a
+    transition), ``"reward"``, ``"done"``, ``"terminated"``, ``"truncated"``.
+
+    Args:
+        batch_size: the batch of independent point masses (default: a single one).
+        goal: the fixed goal, used when ``random_goal`` is ``False``.
+        goal_radius: distance to the goal under which the episode is a success.
+        step_size: displacement per unit of action.
+        max_steps: episode length after which the episode is truncated.
+        start_noise: half-width of the uniform noise on the start position.
+        random_goal: if ``True``, sample a goal per episode, each coordinate uniform in
+            ``goal_range``.
+        goal_range: ``(low, high)`` of the sampled goal coordinates.
+        device: the torch device of the env.
+        seed: seed of the env's generator; if ``None``, it is drawn from torch's global
+            generator (so ``torch.manual_seed`` makes the env reproducible too).
+
+    Example:
+        >>> env = PointMassEnv(batch_size=[4], seed=0)
+        >>> td = env.rollout(5)
+        >>> td["next", "observation"].shape
+        torch.Size([4, 5, 4])
+    """
+
+    DEFAULT_GOAL_RADIUS = 0.15
+
+    def __init__(
+        self,
+        *,
+        batch_size: int | Sequence[int] | torch.Size = (),
+        goal: Sequence[float] = (0.4, 0.4),
+        goal_radius: float = DEFAULT_GOAL_RADIUS,
+        step_size: float = 0.1,
+        max_steps: int = 30,
+        start_noise: float = 0.05,
+        random_goal: bool = False,
+        goal_range: tuple[float, float] = (-0.8, 0.8),
+        device: str | torch.device = "cpu",
+        seed: int | None = None,
+    ) -> None:
+        if isinstance(batch_size, int):
+            batch_size = (batch_size,)
+        batch_size = torch.Size(batch_size)
+        super().__init__(device=device, batch_size=batch_size)
+        if len(goal) != 2 or not all(-1.0 <= float(g) <= 1.0 for g in goal):
+            raise ValueError(f"goal must be 2 coordinates in [-1, 1]; got {goal!r}.")
+        if not goal_radius > 0:
+            raise ValueError(f"goal_radius must be > 0; got {goal_radius!r}.")
+        if not step_size > 0:
+            raise ValueError(f"step_size must be > 0; got {step_size!r}.")
+        if not (isinstance(max_steps, int) and max_steps >= 1):
+            raise ValueError(f"max_steps must be an int >= 1; got {max_steps!r}.")
+        if not 0 <= start_noise <= 1:
+            raise ValueError(f"start_noise must be in [0, 1]; got {start_noise!r}.")
+        low, high = goal_range
+        if not -1.0 <= low <= high <= 1.0:
+            raise ValueError(f"goal_range must satisfy -1 <= low <= high <= 1; got {goal_range!r}.")
+        self.goal_radius = float(goal_radius)
+        self.step_size = float(step_size)
+        self.max_steps = max_steps
+        self.start_noise = float(start_noise)
+        self.random_goal = bool(random_goal)
+        self.goal_range = (float(low), float(high))
+        self._fixed_goal = torch.tensor([float(g) for g in goal], device=self.device)
+
+        self._make_specs()
+        self._pos = torch.zeros(*batch_size, 2, device=self.device)
+        self._goal = self._fixed_goal.expand(*batch_size, 2).clone()
+        self._count = torch.zeros(batch_size, dtype=torch.int64, device=self.device)
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    def _make_specs(self) -> None:
+        batch = self.batch_size
+        device = self.device
+
+        def box(dim: int) -> Bounded:
+            return Bounded(-1.0, 1.0, shape=(*batch, dim), dtype=torch.float32, device=device)
+
+        self.observation_spec = Composite(
+            observation=box(4),
+            state=box(2),
+            achieved_goal=box(2),
+            desired_goal=box(2),
+            # Unbounded with shape () per env, like the Fetch info reader, so that code
+            # handling either env sees the same spec.
+            is_success=Unbounded(shape=batch, dtype=torch.float32, device=device),
+            shape=batch,
+            device=device,
+        )
+        self.action_spec = box(2)
+        self.reward_spec = Unbounded(shape=(*batch, 1), dtype=torch.float32, device=device)
+        self.full_done_spec = Composite(
+            {
+                key: Categorical(2, shape=(*batch, 1), dtype=torch.bool, device=device)
+                for key in ("done", "terminated", "truncated")
+            },
+            shape=batch,
+            device=device,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        rng = torch.Generator(device=self.device)
+        if seed is None:
+            rng.seed()
+        else:
+            rng.manual_seed(seed)
+        self.rng = rng
+
+    def _uniform(self, low: float, high: float, shape: torch.Size) -> torch.Tensor:
+        return torch.rand(shape, generator=self.rng, device=self.device) * (high - low) + low
+
+    def _observation(self, is_success: torch.Tensor) -> dict[str, torch.Tensor]:
+        # Clones: the env keeps its own copy of the state, so in-place edits of the
+        # returned tensordict (collectors, buffers) cannot corrupt it.
+        return {
+            "observation": torch.cat([self._pos, self._goal], dim=-1),
+            "state": self._pos.clone(),
+            "achieved_goal": self._pos.clone(),
+            "desired_goal": self._goal.clone(),
+            "is_success": is_success,
+        }
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        batch = self.batch_size
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            mask = torch.ones(batch, dtype=torch.bool, device=self.device)
+        else:
+            # "_reset" has the done shape [*batch, 1].
+            mask = reset.reshape(batch).to(self.device)
+        # Draw for every env and mask, so that the random stream does not depend on
+        # which envs are being reset.
+        start = self._uniform(-self.start_noise, self.start_noise, torch.Size((*batch, 2)))
+        self._pos = torch.where(mask.unsqueeze(-1), start, self._pos)
+        if self.random_goal:
+            goal = self._uniform(*self.goal_range, torch.Size((*batch, 2)))
+            self._goal = torch.where(mask.unsqueeze(-1), goal, self._goal)
+        self._count = torch.where(mask, torch.zeros_like(self._count), self._count)
+
+        false = torch.zeros((*batch, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {
+                **self._observation(torch.zeros(batch, device=self.device)),
+                "done": false,
+                "terminated": false.clone(),
+                "truncated": false.clone(),
+            },
+            batch_size=batch,
+            device=self.device,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").to(self.device).clamp(-1.0, 1.0)
+        self._pos = (self._pos + self.step_size * action).clamp(-1.0, 1.0)
+        self._count = self._count + 1
+        distance = torch.linalg.vector_norm(self._pos - self._goal, dim=-1)
+        # Same comparison as goal_reward (reward -1 iff distance > radius).
+        success = ~(distance > self.goal_radius)
+        terminated = success.unsqueeze(-1)
+        truncated = (self._count >= self.max_steps).unsqueeze(-1) & ~terminated
+        return TensorDict(
+            {
+                **self._observation(success.to(torch.float32)),
+                "reward": torch.where(terminated, 0.0, -1.0),
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+
+def _make_fetch_base(task: str, device: str | torch.device) -> EnvBase:
+    """Builds one raw Fetch ``GymEnv`` that also reads ``is_success``.
+
+    Module-level (not a lambda) so that ``functools.partial`` of it pickles for
+    :class:`~torchrl.envs.ParallelEnv` workers.
+    """
+    # Imported lazily: mujoco is only needed for Fetch, and workers need the
+    # registration in their own process.
+    import gymnasium
+    import gymnasium_robotics
+    from torchrl.envs import GymEnv
+    from torchrl.envs.libs.gym import default_info_dict_reader
+
+    gymnasium.register_envs(gymnasium_robotics)
+    env = GymEnv(f"{task}-{_FETCH_VERSION}", device=device)
+    # is_success is not read by default; the spec must be per-env scalar (shape ()).
+    env.set_info_dict_reader(
+        default_info_dict_reader(["is_success"], spec=[Unbounded((), dtype=torch.float32)])
+    )
+    return env
+
+
+def make_env(
+    task: str,
+    *,
+    seed: int | None = None,
+    num_envs: int = 1,
+    parallel: bool = False,
+    reward_scale: float = 0.1,
+    device: str | torch.device = "cpu",
+    **toy_kwargs: Any,
+) -> TransformedEnv:
+    """Builds a HAS environment with the library's common keys (see the module docstring).
+
+    For Fetch tasks, ``num_envs == 1`` gives a single ``GymEnv``; ``num_envs > 1`` a
+    :class:`~torchrl.envs.SerialEnv` (or :class:`~torchrl.envs.ParallelEnv` when
+    ``parallel`` is ``True``) with the common transforms appended on the batched env.
+    A ``ParallelEnv`` must be closed by the caller (``env.close()``, in a ``finally``);
+    its workers are spawned processes (started here already when ``seed`` is given),
+    so a calling script needs the ``if __name__ == "__main__":`` guard.
+
+    For ``"PointMass"``, ``num_envs`` becomes the :class:`PointMassEnv`'s own batch
+    size (natively vectorised), and ``parallel`` is ignored.
+
+    The output batch shape is ``[]`` for ``num_envs == 1`` and ``[num_envs]`` otherwise.
+
+    Args:
+        task: a name from :data:`TASKS`, or a Fetch id such as ``"FetchPush-v4"``.
+        seed: if given, passed to ``env.set_seed`` (same seed and actions give the same
+            observations and rewards).
+        num_envs: number of environments in the batch (>= 1).
+        parallel: use worker processes (``ParallelEnv``) for batched Fetch tasks.
+        reward_scale: the reward is ``-reward_scale`` per step unless the goal holds,
+            then ``0`` (> 0).
+        device: the device of the output tensordicts.
+        **toy_kwargs: keyword arguments of :class:`PointMassEnv` (e.g. ``goal_radius``,
+            ``random_goal``); only valid for ``"PointMass"``.
+
+    Returns:
+        A :class:`~torchrl.envs.TransformedEnv`.
+
+    Raises:
+        ValueError: on an unknown task, ``num_envs < 1`` or ``reward_scale <= 0``.
+        TypeError: when ``toy_kwargs`` are given for a Fetch task.
+
+    Example:
+        >>> env = make_env("PointMass", num_envs=8, seed=0)
+        >>> td = env.rollout(10)
+        >>> sorted(k for k in td["next"].keys() if k != "step_count")[:3]
+        ['achieved_goal', 'desired_goal', 'done']
+    """
+    task = _canonical_task(task)
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be an int >= 1; got {num_envs!r}.")
+    valid_scale = isinstance(reward_scale, (int, float)) and math.isfinite(reward_scale)
+    if not (valid_scale and reward_scale > 0):
+        raise ValueError(f"reward_scale must be a finite number > 0; got {reward_scale!r}.")
+
+    if task == "PointMass":
+        batch_size = () if num_envs == 1 else (num_envs,)
+        # Seeded below through set_seed, as for Fetch; seed=0 here only avoids
+        # consuming torch's global generator when a seed is given.
+        base: EnvBase = PointMassEnv(
+            batch_size=batch_size, device=device, seed=0 if seed is not None else None, **toy_kwargs
+        )
+        transforms: list[Transform] = []
+    else:
+        if toy_kwargs:
+            raise TypeError(
+                f"make_env got keyword arguments {sorted(toy_kwargs)} that only apply to "
+                f"'PointMass', not to {task!r}."
+            )
+        maker = functools.partial(_make_fetch_base, task, device)
+        if num_envs == 1:
+            base = maker()
+        else:
+            batched_cls = ParallelEnv if parallel else SerialEnv
+            base = batched_cls(num_envs, maker, device=device)
+        transforms = [
+            DoubleToFloat(),
+            RenameTransform(["observation"], ["state"]),
+            # sort=False: CatTensors sorts its in_keys by default, which would put the
+            # goal first.
+            CatTensors(
+                ["state", "desired_goal"], out_key="observation", del_keys=False, sort=False
+            ),
+        ]
+    transforms += [
+        RewardScaling(loc=0.0, scale=float(reward_scale)),
+        StepCounter(),
+        InitTracker(),
+    ]
+    env = TransformedEnv(base, Compose(*transforms))
+    if seed is not None:
+        env.set_seed(seed)
+    return env
