@@ -1,0 +1,35 @@
+"""Tensordict keys shared by the HAS modules: one definition of every default name.
+
+Every module and loss takes its keys through an ``_AcceptedKeys`` dataclass (the TorchRL
+way, renamed with ``set_keys``); the defaults there come from here, so the scheduler
+transform, the policy modules and the losses agree without spelling a key twice.
+"""
+
+from __future__ import annotations
+
+OBSERVATION = "observation"  # what the agent sees (Fetch: observation ++ desired_goal)
+OBSERVATION_NORM = "observation_norm"  # the same, standardised with running statistics
+STATE = "state"  # goal-free observation the discriminator reads
+ACTION = "action"
+REWARD = "reward"
+DONE = "done"
+TERMINATED = "terminated"
+TRUNCATED = "truncated"
+IS_INIT = "is_init"  # InitTracker: first step of an episode
+IS_SUCCESS = "is_success"
+
+OPTION = "option"  # o: the activated option, the one the intra-option policy acts on
+OPTION_ESTIMATE = "option_estimate"  # o+: sampled from the option policy at this step
+OPTION_ESTIMATE_LOG_PROB = "option_estimate_log_prob"
+PREV_OPTION = "prev_option"  # o-: the option active before this step's decision
+SWITCH = "switch"  # whether the activated option is o+ (True) or o- (False)
+BETA = "beta"  # the switch probability used at this step
+
+IS_DECISION = "is_decision"  # a scheduling decision happens at this step
+STEPS_SINCE_DECISION = "steps_since_decision"
+SEGMENT_REWARD = "segment_reward"  # env reward summed since the last decision
+OPTION_LENGTH = "option_length"  # length of the current uninterrupted option run
+
+INTRINSIC_REWARD = "intrinsic_reward"  # Eq. 3
+OPTION_END = "option_end"  # low level: no bootstrap past this step (option over)
+SEGMENT_LENGTH = "segment_length"  # high level: env steps in the decision segment

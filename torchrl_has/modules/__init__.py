@@ -1,0 +1,29 @@
+from torchrl_has.modules.discriminator import INPUT_FORMS, IntrinsicReward, OptionDiscriminator
+from torchrl_has.modules.intra_option import make_critic, make_discrete_critic, make_intra_option_policy
+from torchrl_has.modules.normalization import ObservationNorm, RunningNorm
+from torchrl_has.modules.option_policy import make_option_policy, option_spec
+from torchrl_has.modules.termination import (
+    MODES,
+    HASTermination,
+    TerminationNetwork,
+    interruption_incentive,
+    switch_probability,
+)
+
+__all__ = [
+    "INPUT_FORMS",
+    "MODES",
+    "HASTermination",
+    "IntrinsicReward",
+    "ObservationNorm",
+    "OptionDiscriminator",
+    "RunningNorm",
+    "TerminationNetwork",
+    "interruption_incentive",
+    "make_critic",
+    "make_discrete_critic",
+    "make_intra_option_policy",
+    "make_option_policy",
+    "option_spec",
+    "switch_probability",
+]

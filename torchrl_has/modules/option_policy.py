@@ -1,0 +1,87 @@
+"""The option policy pi_O(o+|s): proposes an option at every decision step (paper Sec. 3.1).
+
+Continuous options live in [-1, 1]^n (a tanh-squashed Gaussian, as SAC's actor); the
+discrete variant (HAS-CO, one-hot over N options) is a categorical policy. Both write the
+estimated option o+ to ``"option_estimate"``; which option is activated is decided by
+the termination module that follows it in the acting policy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torchrl.data import Bounded, OneHot
+from torchrl.modules import OneHotCategorical, ProbabilisticActor, TanhNormal
+
+from torchrl_has import _keys
+from torchrl_has.modules._nets import NormalHead, check_positive_int, mlp
+
+
+def option_spec(option_dim: int, discrete: bool = False) -> Bounded | OneHot:
+    """Spec of an option: a box [-1, 1]^n, or a one-hot vector over n options."""
+    check_positive_int("option_dim", option_dim)
+    if discrete:
+        return OneHot(option_dim, dtype=torch.float32)
+    return Bounded(-1.0, 1.0, shape=(option_dim,))
+
+
+def make_option_policy(
+    obs_dim: int,
+    option_dim: int,
+    *,
+    discrete: bool = False,
+    hidden: Sequence[int] = (256, 256),
+    in_key: NestedKey = _keys.OBSERVATION_NORM,
+    out_key: NestedKey = _keys.OPTION_ESTIMATE,
+) -> ProbabilisticActor:
+    """Builds pi_O as a TorchRL ``ProbabilisticActor``.
+
+    Args:
+        obs_dim: size of the observation the policy reads.
+        option_dim: option dimension n (continuous), or number of options N (discrete).
+        discrete: one-hot options over ``option_dim`` values (HAS-CO) instead of [-1,1]^n.
+        hidden: hidden layer sizes.
+        in_key: observation key read.
+        out_key: where the estimated option o+ is written; its log-probability goes to
+            ``<out_key>_log_prob``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> pi = make_option_policy(obs_dim=4, option_dim=3)
+        >>> td = pi(TensorDict({"observation_norm": torch.randn(5, 4)}, [5]))
+        >>> td["option_estimate"].shape, bool(td["option_estimate"].abs().max() <= 1)
+        (torch.Size([5, 3]), True)
+    """
+    check_positive_int("obs_dim", obs_dim)
+    check_positive_int("option_dim", option_dim)
+    if discrete:
+        net = mlp(obs_dim, option_dim, hidden)
+        module = TensorDictModule(net, in_keys=[in_key], out_keys=["logits"])
+        dist_class, dist_kwargs = OneHotCategorical, {}
+        dist_keys = ["logits"]
+    else:
+        net = NormalHead(obs_dim, option_dim, hidden)
+        module = TensorDictModule(net, in_keys=[in_key], out_keys=["loc", "scale"])
+        dist_class = TanhNormal
+        dist_kwargs = {"low": -1.0, "high": 1.0}
+        dist_keys = ["loc", "scale"]
+    return ProbabilisticActor(
+        module,
+        in_keys=dist_keys,
+        out_keys=[out_key],
+        spec=option_spec(option_dim, discrete),
+        distribution_class=dist_class,
+        distribution_kwargs=dist_kwargs,
+        return_log_prob=True,
+        log_prob_key=_log_prob_key(out_key),
+    )
+
+
+def _log_prob_key(key: NestedKey) -> NestedKey:
+    if isinstance(key, tuple):
+        return (*key[:-1], key[-1] + "_log_prob")
+    return key + "_log_prob"

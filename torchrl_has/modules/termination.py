@@ -1,0 +1,261 @@
+"""Termination: the scheduling decision of HAS (paper Sec. 3.2-3.4, Eqs. 4 and 8).
+
+At a decision step the module turns the estimated option o+ and the previous option o-
+into the activated option o:
+
+- ``"adaptive"`` (HAS): switch with beta_eta(o+), where
+  beta(o+) = sigmoid((Q(s,o+) - Q(s,o-)) / tau)                                   (Eq. 4)
+  beta_eta = clamp(beta + sigma * 1[t < T l] (1 - t/(T l)) eta, 0, 1)             (Eq. 8)
+  with Q the online high-level critic (min over its twin heads) and t the global training
+  step (see ``HAS-SPEC.md`` for the reading of the sign sigma and the clamp);
+- ``"always"``: switch at every decision (static scheduling SS(k); HIDIO's);
+- ``"learned"``: switch with beta'(s, o-) from a termination network (HAS-CO), trained by
+  :class:`~torchrl_has.objectives.TerminationLoss`.
+
+The first step of an episode always switches (there is no o-); between decision steps the
+option is kept and nothing is sampled. When the exploration type is deterministic
+(evaluation), the incentive is off and the switch is still sampled from beta: the
+softmax's randomness is the scheduling method itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from torchrl_has import _keys
+from torchrl_has.modules._nets import check_positive_int, mlp
+
+MODES = ("adaptive", "always", "learned")
+_EVAL_TYPES = (ExplorationType.DETERMINISTIC, ExplorationType.MODE, ExplorationType.MEAN)
+
+
+def interruption_incentive(step: float, total_steps: float, eta: float, ell: float) -> float:
+    """The annealed incentive size 1[t < T l] (1 - t/(T l)) eta of Eq. 8 (unsigned).
+
+    Example:
+        >>> interruption_incentive(0, 100, eta=0.1, ell=0.4)
+        0.1
+        >>> interruption_incentive(20, 100, eta=0.1, ell=0.4)
+        0.05
+        >>> interruption_incentive(40, 100, eta=0.1, ell=0.4)
+        0.0
+    """
+    horizon = total_steps * ell
+    if step >= horizon:
+        return 0.0
+    return (1.0 - step / horizon) * eta
+
+
+def switch_probability(
+    q_estimate: torch.Tensor,
+    q_previous: torch.Tensor,
+    temperature: float = 1.0,
+) -> torch.Tensor:
+    """beta(o+) = exp Q(s,o+) / (exp Q(s,o-) + exp Q(s,o+)), i.e. a sigmoid of the gap (Eq. 4)."""
+    return torch.sigmoid((q_estimate - q_previous) / temperature)
+
+
+class TerminationNetwork(nn.Module):
+    """beta'(s, o-): the probability of terminating the previous option (HAS-CO)."""
+
+    def __init__(self, obs_dim: int, option_dim: int, hidden: Sequence[int] = (256, 256)):
+        super().__init__()
+        self.net = mlp(obs_dim + option_dim, 1, hidden)
+
+    def forward(self, observation: torch.Tensor, prev_option: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.net(observation, prev_option))
+
+
+def call_heads(
+    module: TensorDictModuleBase, params: TensorDictParams | None, td: TensorDictBase
+) -> TensorDictBase:
+    """Runs ``module`` once per stacked parameter set (twin critics), as TorchRL losses do."""
+    if params is None:
+        return module(td).unsqueeze(0)
+
+    def one(p, x):
+        with p.to_module(module, preserve_module_state=False):
+            return module(x)
+
+    return torch.vmap(one, (0, None))(params, td)
+
+
+class HASTermination(TensorDictModuleBase):
+    """Writes the switch flag and the activated option at each env step.
+
+    Args:
+        mode: ``"adaptive"`` (HAS), ``"always"`` (static scheduling) or ``"learned"`` (HAS-CO).
+        critic: the high-level critic Q(s, o), a module writing ``state_action_value``
+            (required for ``"adaptive"``).
+        critic_params: its stacked twin-head parameters, e.g. ``loss.qvalue_network_params``
+            of the high-level SAC loss (``None``: the critic's own parameters, one head).
+            Use :meth:`from_loss` to take both from a loss.
+        termination_network: beta'(s, o-) (required for ``"learned"``).
+        eta: interruption incentive size, in [0, 1]; 0 disables it (HAS-incentive).
+        ell: incentive duration as a fraction of training, in [0, 1].
+        incentive_sign: sigma, -1 (the printed sign, default) or +1.
+        total_steps: T, the training budget in env steps (the annealing horizon); >= 1.
+        temperature: tau of beta, > 0.
+
+    The global env-step count t is a buffer (``training_step``), set by the training loop
+    with :meth:`set_training_step`; being a buffer, collectors' weight syncing carries it.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_has.modules.intra_option import make_critic
+        >>> critic = make_critic(4, 3, input_key="option")
+        >>> term = HASTermination("adaptive", critic=critic, total_steps=1000)
+        >>> td = TensorDict({
+        ...     "observation_norm": torch.randn(2, 4), "option_estimate": torch.rand(2, 3),
+        ...     "prev_option": torch.rand(2, 3), "is_decision": torch.ones(2, 1, dtype=torch.bool),
+        ...     "is_init": torch.tensor([[True], [False]])}, [2])
+        >>> bool(term(td)["switch"][0])  # an episode's first step always switches
+        True
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        observation: NestedKey = _keys.OBSERVATION_NORM
+        option_estimate: NestedKey = _keys.OPTION_ESTIMATE
+        prev_option: NestedKey = _keys.PREV_OPTION
+        is_decision: NestedKey = _keys.IS_DECISION
+        is_init: NestedKey = _keys.IS_INIT
+        option: NestedKey = _keys.OPTION
+        switch: NestedKey = _keys.SWITCH
+        beta: NestedKey = _keys.BETA
+        critic_option: NestedKey = _keys.OPTION  # the option key the critic reads
+        state_action_value: NestedKey = "state_action_value"
+
+    def __init__(
+        self,
+        mode: str = "adaptive",
+        *,
+        critic: TensorDictModuleBase | None = None,
+        critic_params: TensorDictParams | None = None,
+        termination_network: nn.Module | None = None,
+        eta: float = 0.1,
+        ell: float = 0.4,
+        incentive_sign: int = -1,
+        total_steps: int = 1_000_000,
+        temperature: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if not 0.0 <= eta <= 1.0:
+            raise ValueError(f"eta (interruption incentive) must be in [0, 1], got {eta}")
+        if not 0.0 <= ell <= 1.0:
+            raise ValueError(f"ell (incentive duration) must be in [0, 1], got {ell}")
+        if incentive_sign not in (-1, 1):
+            raise ValueError(f"incentive_sign must be -1 or +1, got {incentive_sign}")
+        check_positive_int("total_steps", total_steps)
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
+        if mode == "adaptive" and critic is None:
+            raise ValueError("mode='adaptive' needs the high-level critic (critic=...)")
+        if mode == "learned" and termination_network is None:
+            raise ValueError("mode='learned' needs termination_network=...")
+        self.mode = mode
+        self.eta = float(eta)
+        self.ell = float(ell)
+        self.incentive_sign = int(incentive_sign)
+        self.temperature = float(temperature)
+        self.register_buffer("training_step", torch.zeros((), dtype=torch.long))
+        self.register_buffer("total_steps", torch.tensor(int(total_steps), dtype=torch.long))
+        if critic_params is not None:
+            # The loss owns the twin-head parameters; the critic module is only the
+            # skeleton they are loaded into, so it is kept out of this module's parameters.
+            self.__dict__["critic"] = critic
+            self.critic_params = critic_params
+        else:
+            self.critic = critic
+            self.critic_params = None
+        self.termination_network = termination_network
+        self.tensor_keys = self._AcceptedKeys()
+        self._set_io_keys()
+
+    @classmethod
+    def from_loss(cls, loss, mode: str = "adaptive", **kwargs) -> HASTermination:
+        """Builds the termination on the online twin critics of a high-level SAC loss."""
+        return cls(
+            mode,
+            critic=loss.qvalue_network,
+            critic_params=loss.qvalue_network_params,
+            **kwargs,
+        )
+
+    def _set_io_keys(self) -> None:
+        k = self.tensor_keys
+        self.in_keys = [k.observation, k.option_estimate, k.prev_option, k.is_decision, k.is_init]
+        self.out_keys = [k.option, k.switch, k.beta]
+
+    def set_keys(self, **kwargs: NestedKey) -> HASTermination:
+        """Renames tensordict keys, e.g. ``set_keys(option="my_option")``."""
+        for name, key in kwargs.items():
+            if not hasattr(self.tensor_keys, name):
+                raise ValueError(
+                    f"{name} is not a key of HASTermination; valid names: "
+                    f"{list(vars(self._AcceptedKeys()))}"
+                )
+            setattr(self.tensor_keys, name, key)
+        self._set_io_keys()
+        return self
+
+    # --- the interruption incentive's schedule -------------------------------------------
+    def set_training_step(self, step: int) -> None:
+        """Sets t of Eq. 8, the global env-step count of training."""
+        self.training_step.fill_(int(step))
+
+    def incentive(self) -> float:
+        """Signed incentive sigma * 1[t < T l] (1 - t/(T l)) eta added to beta now."""
+        size = interruption_incentive(
+            float(self.training_step), float(self.total_steps), self.eta, self.ell
+        )
+        return self.incentive_sign * size
+
+    # --- acting ------------------------------------------------------------------------------------
+    def q_value(self, observation: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
+        """min over heads of Q(s, o), shape [..., 1]."""
+        k = self.tensor_keys
+        td = TensorDict(
+            {k.observation: observation, k.critic_option: option},
+            batch_size=observation.shape[:-1],
+        )
+        return call_heads(self.critic, self.critic_params, td).get(k.state_action_value).min(0)[0]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        k = self.tensor_keys
+        missing = [key for key in self.in_keys if key not in tensordict.keys(True)]
+        if missing:
+            hint = " (add torchrl.envs.InitTracker() to the env)" if k.is_init in missing else ""
+            raise KeyError(f"HASTermination needs keys {missing} in the tensordict{hint}")
+        prev = tensordict.get(k.prev_option)
+        estimate = tensordict.get(k.option_estimate).to(prev.dtype)
+        is_decision = tensordict.get(k.is_decision)
+        is_init = tensordict.get(k.is_init)
+        with torch.no_grad():
+            if self.mode == "always":
+                beta = torch.ones_like(is_decision, dtype=prev.dtype)
+            elif self.mode == "adaptive":
+                obs = tensordict.get(k.observation)
+                beta = switch_probability(
+                    self.q_value(obs, estimate), self.q_value(obs, prev), self.temperature
+                )
+                if exploration_type() not in _EVAL_TYPES and self.eta > 0:
+                    beta = (beta + self.incentive()).clamp(0.0, 1.0)
+            else:
+                beta = self.termination_network(tensordict.get(k.observation), prev)
+            switch = is_init | (is_decision & (torch.rand_like(beta) < beta))
+        tensordict.set(k.option, torch.where(switch, estimate, prev))
+        tensordict.set(k.switch, switch)
+        tensordict.set(k.beta, beta)
+        return tensordict

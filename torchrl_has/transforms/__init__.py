@@ -1,0 +1,3 @@
+from torchrl_has.transforms.scheduler import OptionScheduler
+
+__all__ = ["OptionScheduler"]
