@@ -1,0 +1,12 @@
+from torchrl_has.objectives.discriminator import DiscriminatorLoss
+from torchrl_has.objectives.high_level import DiscreteHighLevelSACLoss, HighLevelSACLoss
+from torchrl_has.objectives.low_level import LowLevelSACLoss
+from torchrl_has.objectives.termination import TerminationLoss
+
+__all__ = [
+    "DiscreteHighLevelSACLoss",
+    "DiscriminatorLoss",
+    "HighLevelSACLoss",
+    "LowLevelSACLoss",
+    "TerminationLoss",
+]
