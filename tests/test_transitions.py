@@ -1,0 +1,153 @@
+"""TransitionBuilder: low- and high-level transitions from collected env steps."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torchrl_has.agent import HASConfig
+from torchrl_has.data import TransitionBuilder, option_run_lengths, switch_rate
+from torchrl_has.train import make_agent, make_has_env
+
+K = 3
+
+
+@pytest.fixture(scope="module")
+def rollout():
+    config = HASConfig(option_dim=2, k=K, hidden=(16,))
+    env = make_has_env("PointMass", config, seed=1, num_envs=3)
+    agent = make_agent(env, config)
+    torch.manual_seed(1)
+    td = env.rollout(61, agent.policy, break_when_any_done=False)
+    # a row id that survives into the transitions: (env, time)
+    b, t = torch.meshgrid(torch.arange(td.shape[0]), torch.arange(td.shape[1]), indexing="ij")
+    td["row"] = torch.stack([b, t], -1)
+    return td.exclude("loc", "scale")
+
+
+def _build(td, sizes):
+    builder = TransitionBuilder(K)
+    lows, highs, start = [], [], 0
+    for size in sizes:
+        low, high = builder(td[:, start : start + size])
+        lows.append(low)
+        highs.append(high)
+        start += size
+    assert start == td.shape[1]
+    return torch.cat(lows), torch.cat(highs)
+
+
+def _sorted(td):
+    key = td["row"][:, 0] * 10_000 + td["row"][:, 1]
+    return td[key.argsort()]
+
+
+def test_high_level_reward_is_the_segment_sum(rollout):
+    _, high = _build(rollout, [rollout.shape[1]])
+    reward = rollout["next", "reward"].squeeze(-1)
+    for i in range(high.shape[0]):
+        b, t = high["row"][i].tolist()
+        n = int(high["segment_length"][i])
+        assert 1 <= n <= K
+        expected = reward[b, t : t + n].sum().item()
+        assert high["next", "reward"][i].item() == pytest.approx(expected, abs=1e-6)
+
+
+def test_high_level_transitions_start_at_decisions_and_end_at_the_next(rollout):
+    _, high = _build(rollout, [rollout.shape[1]])
+    assert high["is_decision"].all()
+    done = rollout["next", "done"].squeeze(-1)
+    for i in range(high.shape[0]):
+        b, t = high["row"][i].tolist()
+        end = t + int(high["segment_length"][i]) - 1
+        # the segment never crosses an episode boundary
+        assert not done[b, t:end].any()
+        # its next state is the next decision state (or the episode's end)
+        assert bool(done[b, end]) or bool(rollout["next", "is_decision"][b, end])
+        assert torch.equal(high["next", "observation"][i], rollout["next", "observation"][b, end])
+        # the root is the decision row's: the activated option o_t, o-, o+, switch
+        for key in ("option", "prev_option", "option_estimate", "switch", "observation"):
+            assert torch.equal(high[key][i], rollout[key][b, t]), key
+
+
+def test_every_segment_gives_exactly_one_high_level_transition(rollout):
+    _, high = _build(rollout, [rollout.shape[1]])
+    ends = rollout["next", "is_decision"] | rollout["next", "done"]
+    assert high.shape[0] == int(ends.sum())
+
+
+def test_low_level_option_end_and_next_option(rollout):
+    low, _ = _build(rollout, [rollout.shape[1]])
+    assert low.shape[0] == rollout.shape[0] * (rollout.shape[1] - 1)  # last step waits for its successor
+    assert torch.equal(low["next", "option"], low["option"])
+    switch = rollout["switch"].squeeze(-1)
+    done = rollout["next", "done"].squeeze(-1)
+    terminated = rollout["next", "terminated"].squeeze(-1)
+    for i in range(low.shape[0]):
+        b, t = low["row"][i].tolist()
+        expected = bool(terminated[b, t]) or (bool(switch[b, t + 1]) and not bool(done[b, t]))
+        assert bool(low["next", "option_end"][i]) == expected
+    # both cases occur in this rollout
+    assert low["next", "option_end"].any() and not low["next", "option_end"].all()
+
+
+@pytest.mark.parametrize("sizes", [[1] * 61, [2, 5, 1, 20, 33], [30, 31], [7] * 8 + [5]])
+def test_batch_boundaries_do_not_change_the_transitions(rollout, sizes):
+    low_ref, high_ref = _build(rollout, [rollout.shape[1]])
+    low, high = _build(rollout, sizes)
+    assert low.shape == low_ref.shape and high.shape == high_ref.shape
+    low, low_ref, high, high_ref = map(_sorted, (low, low_ref, high, high_ref))
+    for a, b in ((low, low_ref), (high, high_ref)):
+        for key in b.keys(True, True):
+            assert torch.equal(a[key], b[key]), key
+
+
+def test_broken_continuity_drops_the_kept_steps(rollout):
+    td = rollout.clone()
+    td["collector", "traj_ids"] = torch.zeros(td.shape, dtype=torch.long)
+    builder = TransitionBuilder(K)
+    builder(td[:, :10])
+    later = td[:, 10:20].clone()
+    later["collector", "traj_ids"] += 99  # not the trajectory the kept steps belong to
+    low, high = builder(later)
+    assert low["row"][:, 1].min() >= 10  # the kept step 9 is not emitted
+    assert high["row"][:, 1].min() >= 10
+
+
+def test_a_builder_started_mid_episode_drops_segments_without_a_start(rollout):
+    not_decision = (~rollout["is_decision"][0, :, 0]).nonzero()
+    t0 = int(not_decision[0])
+    _, high = TransitionBuilder(K)(rollout[:, t0:])
+    assert high["is_decision"].all()
+    assert (high["row"][:, 1] >= t0).all()
+
+
+def _runs_by_hand(episode_rows):
+    """Lengths of the completed runs of equal consecutive options, episode by episode."""
+    runs, current = [], 0
+    option, init, done = episode_rows["option"], episode_rows["is_init"], episode_rows["next", "done"]
+    for t in range(episode_rows.shape[0]):
+        if t > 0 and not init[t] and not torch.equal(option[t], option[t - 1]) and current:
+            runs.append(current)
+            current = 0
+        current = 1 if init[t] else current + 1
+        if done[t]:
+            runs.append(current)
+            current = 0
+    return runs
+
+
+def test_run_lengths_and_switch_rate(rollout):
+    first = int(rollout[0]["is_init"].squeeze(-1).nonzero()[1])  # start at the second episode
+    rows = rollout[0, first:]
+    assert sorted(option_run_lengths(rows).tolist()) == sorted(float(x) for x in _runs_by_hand(rows))
+    rate = switch_rate(rollout)
+    decision = rollout["is_decision"] & ~rollout["is_init"]
+    assert rate == pytest.approx(rollout["switch"][decision].float().mean().item())
+
+
+def test_bad_input_names_the_fix(rollout):
+    with pytest.raises(KeyError, match="OptionScheduler"):
+        TransitionBuilder(K)(rollout.exclude("is_decision"))
+    with pytest.raises(ValueError, match="k"):
+        TransitionBuilder(0)

@@ -1,0 +1,172 @@
+"""From collected env steps to the two levels' transitions.
+
+A collector yields env steps; HAS learns from two streams (``HAS-SPEC.md``, Learning):
+
+- low level, one transition per env step on the extended state (s, o), with
+  ``("next", "option")`` = o_t (the actor and critic bootstrap at (s', o_t)) and
+  ``("next", "option_end")``: bootstrapping stops where the next step carries another option
+  or the episode terminated (truncation still bootstraps);
+- high level, one transition per decision step t: the decision row's root (s_t, o-_t, o+_t,
+  switch_t, o_t, ...) with the ``"next"`` of the segment's last step (s_{t+k}, done flags)
+  and ``("next", "reward")`` = R_t, the env reward summed over the segment (Eq. 2).
+
+Both need data past a batch's end: whether step t+1 switches, and a segment may start in
+one batch and end in the next. :class:`TransitionBuilder` keeps the last k steps of each
+env between calls, so every env step yields exactly one low-level transition and every
+segment one high-level transition, whatever the batch boundaries.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_has import _keys
+from torchrl_has.modules._nets import check_positive_int
+
+# Distribution parameters the acting policy leaves in the tensordict: not data.
+DEFAULT_EXCLUDE = ("loc", "scale", "logits")
+
+
+class TransitionBuilder:
+    """Turns consecutive collector batches into low- and high-level transitions.
+
+    Args:
+        k: the scheduler's intra-option step (segments are at most k steps long).
+        exclude_keys: root keys dropped from the transitions.
+
+    Batches must be consecutive per env (what a ``Collector`` or ``MultiSyncCollector``
+    yields): shape ``[T]`` or ``[B, T]`` with time last. Where the collector writes
+    ``("collector", "traj_ids")`` the builder checks that the kept steps continue into the
+    new batch, and drops them for an env where they do not. Use one builder per stream.
+
+    Example:
+        >>> builder = TransitionBuilder(k=3)
+        >>> # for batch in collector:
+        >>> #     low, high = builder(batch)
+        >>> #     low_buffer.extend(low); high_buffer.extend(high)
+    """
+
+    def __init__(self, k: int, exclude_keys: Sequence[str] = DEFAULT_EXCLUDE) -> None:
+        self.k = check_positive_int("k", k)
+        self.exclude_keys = tuple(exclude_keys)
+        self._tail: TensorDictBase | None = None
+        self._tail_valid: torch.Tensor | None = None
+
+    def reset(self) -> None:
+        """Forgets the kept steps (e.g. after the envs were reset by hand)."""
+        self._tail = None
+        self._tail_valid = None
+
+    def state_dict(self) -> dict:
+        return {"tail": self._tail, "tail_valid": self._tail_valid}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._tail = state["tail"]
+        self._tail_valid = state["tail_valid"]
+
+    def __call__(self, batch: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
+        if batch.ndim == 1:
+            batch = batch.unsqueeze(0)
+        elif batch.ndim != 2:
+            raise ValueError(f"batch must be [T] or [B, T] (time last), got shape {batch.shape}")
+        for key in (_keys.IS_DECISION, _keys.OPTION, _keys.SWITCH):
+            if key not in batch.keys():
+                raise KeyError(
+                    f"the batch has no {key!r}: collect with the OptionScheduler transform "
+                    "on the env and the HAS policy (option policy -> termination -> "
+                    "intra-option policy)"
+                )
+        batch = batch.exclude(*self.exclude_keys)
+        n_env = batch.shape[0]
+        if self._tail is not None and self._tail.shape[0] == n_env:
+            tail_len = self._tail.shape[1]
+            valid_tail = self._tail_valid & self._continues(self._tail, batch)
+            stream = torch.cat([self._tail, batch], 1)
+        else:
+            tail_len = 0
+            valid_tail = torch.zeros(n_env, dtype=torch.bool)
+            stream = batch
+        length = stream.shape[1]
+        valid = torch.ones(n_env, length, dtype=torch.bool)
+        valid[:, :tail_len] = valid_tail[:, None]
+
+        low = self._low_level(stream, valid, start=max(tail_len - 1, 0))
+        high = self._high_level(stream, valid, start=tail_len)
+
+        keep = min(self.k, length)
+        self._tail = stream[:, length - keep :].clone()
+        self._tail_valid = torch.ones(n_env, dtype=torch.bool)
+        return low, high
+
+    @staticmethod
+    def _continues(tail: TensorDictBase, batch: TensorDictBase) -> torch.Tensor:
+        key = ("collector", "traj_ids")
+        if key not in tail.keys(True) or key not in batch.keys(True):
+            return torch.ones(tail.shape[0], dtype=torch.bool)
+        last, first = tail.get(key)[:, -1], batch.get(key)[:, 0]
+        done = tail.get(("next", _keys.DONE))[:, -1].reshape(-1)
+        # after a done the collector starts a new trajectory id
+        return (last == first) | done
+
+    def _low_level(self, stream: TensorDictBase, valid: torch.Tensor, start: int) -> TensorDictBase:
+        """Rows start .. L-2: each needs the next row's switch flag."""
+        rows = stream[:, start:-1]
+        nxt_switch = stream.get(_keys.SWITCH)[:, start + 1 :]
+        terminated = rows.get(("next", _keys.TERMINATED))
+        done = rows.get(("next", _keys.DONE))
+        option_end = terminated | (nxt_switch.reshape(done.shape) & ~done)
+        out = rows.clone()
+        out.set(("next", _keys.OPTION), out.get(_keys.OPTION))
+        out.set(("next", _keys.OPTION_END), option_end)
+        return out[valid[:, start:-1]]
+
+    def _high_level(self, stream: TensorDictBase, valid: torch.Tensor, start: int) -> TensorDictBase:
+        """One transition per segment that ends in rows start .. L-1."""
+        n_env, length = stream.shape
+        idx = torch.arange(length).expand(n_env, length)
+        decision = stream.get(_keys.IS_DECISION).reshape(n_env, length) & valid
+        last_decision = torch.where(decision, idx, -1).cummax(1).values
+        nxt = stream.get("next")
+        ends = nxt.get(_keys.IS_DECISION).reshape(n_env, length) | nxt.get(_keys.DONE).reshape(
+            n_env, length
+        )
+        ends = ends & (idx >= start) & (last_decision >= 0) & valid
+        env_idx, end_idx = ends.nonzero(as_tuple=True)
+        start_idx = last_decision[env_idx, end_idx]
+        high = stream[env_idx, start_idx].exclude("next")
+        end_next = stream[env_idx, end_idx].get("next").clone()
+        end_next.set(_keys.REWARD, end_next.get(_keys.SEGMENT_REWARD).clone())
+        high.set("next", end_next)
+        high.set(_keys.SEGMENT_LENGTH, (end_idx - start_idx + 1).unsqueeze(-1))
+        return high
+
+
+def option_run_lengths(batch: TensorDictBase) -> torch.Tensor:
+    """Lengths of the option runs that ended in a batch of env steps (1-D float tensor).
+
+    A run ends where the next step activates another option (its length is that step's
+    ``option_length`` before the change) or where the episode ends.
+    """
+    option = batch.get(_keys.OPTION)
+    prev = batch.get(_keys.PREV_OPTION).to(option.dtype)
+    is_init = batch.get(_keys.IS_INIT).squeeze(-1)
+    changed = (option != prev).any(-1) & ~is_init
+    done = batch.get(("next", _keys.DONE)).squeeze(-1)
+    lengths = torch.cat(
+        [
+            batch.get(_keys.OPTION_LENGTH).squeeze(-1)[changed],
+            batch.get(("next", _keys.OPTION_LENGTH)).squeeze(-1)[done],
+        ]
+    )
+    return lengths.float()
+
+
+def switch_rate(batch: TensorDictBase) -> float:
+    """Share of decision steps (an episode's first step excluded) that switched option."""
+    decision = batch.get(_keys.IS_DECISION).squeeze(-1) & ~batch.get(_keys.IS_INIT).squeeze(-1)
+    if not decision.any():
+        return float("nan")
+    return batch.get(_keys.SWITCH).squeeze(-1)[decision].float().mean().item()
