@@ -1,0 +1,288 @@
+"""The HAS agent: the three learners, their losses and optimisers, and the acting policy.
+
+:class:`HASAgent` wires the modules the way the paper's Fig. 2 and ``HAS-SPEC.md`` do,
+for users who want HAS as a whole; every part stays a plain TorchRL module that can be
+taken into another graph. The acting policy is one ``TensorDictSequential``
+
+    observation norm -> option policy pi_O -> termination -> intra-option policy pi_o
+
+so any TorchRL collector, multi-process ones included, carries all the weights (the
+termination's view of the high-level critic and its training-step counter among them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.objectives import SoftUpdate, ValueEstimators
+
+from torchrl_has import _keys
+from torchrl_has.modules import (
+    HASTermination,
+    IntrinsicReward,
+    ObservationNorm,
+    OptionDiscriminator,
+    TerminationNetwork,
+    make_critic,
+    make_discrete_critic,
+    make_intra_option_policy,
+    make_option_policy,
+)
+from torchrl_has.modules._nets import check_positive_int
+from torchrl_has.modules.termination import MODES
+from torchrl_has.objectives import (
+    DiscreteHighLevelSACLoss,
+    DiscriminatorLoss,
+    HighLevelSACLoss,
+    LowLevelSACLoss,
+    TerminationLoss,
+)
+
+
+@dataclass
+class HASConfig:
+    """The settings of a HAS agent; defaults are the paper's where it gives them.
+
+    Attributes:
+        option_dim: option dimension n (number of options N when ``discrete``).
+        k: intra-option step (a decision every k env steps).
+        discrete: one-hot options (HAS-CO).
+        termination: ``"adaptive"`` (HAS), ``"always"`` (static scheduling) or
+            ``"learned"`` (HAS-CO; needs ``discrete``).
+        eta, ell, incentive_sign: the interruption incentive of Eq. 8.
+        beta_temperature: tau of beta = sigmoid((Q+ - Q-)/tau).
+        xi: HAS-CO's termination margin.
+        discriminator_input: ``"state"``, ``"state_action"`` or ``"state_difference"``.
+        discriminator_learn_std: learn the discriminator's diagonal std.
+        hidden: hidden layer sizes of every network.
+        gamma_high: discount per decision; gamma_low: per env step.
+        tau: soft target update rate; lr: Adam learning rate of every learner.
+        alpha_init: initial entropy coefficient of both SAC levels.
+        total_steps: T of Eq. 8, the training budget in env steps.
+    """
+
+    option_dim: int = 6
+    k: int = 3
+    discrete: bool = False
+    termination: str = "adaptive"
+    eta: float = 0.1
+    ell: float = 0.4
+    incentive_sign: int = -1
+    beta_temperature: float = 1.0
+    xi: float = 0.01
+    discriminator_input: str = "state"
+    discriminator_learn_std: bool = True
+    hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
+    gamma_high: float = 0.99
+    gamma_low: float = 0.99
+    tau: float = 0.005
+    lr: float = 3e-4
+    alpha_init: float = 1.0
+    total_steps: int = 100_000
+
+    def validate(self) -> None:
+        """Raises a ValueError naming the first setting out of its range."""
+        check_positive_int("option_dim", self.option_dim)
+        check_positive_int("k", self.k)
+        check_positive_int("total_steps", self.total_steps)
+        if self.termination not in MODES:
+            raise ValueError(f"termination must be one of {MODES}, got {self.termination!r}")
+        if self.discrete and self.termination == "adaptive":
+            raise ValueError(
+                "termination='adaptive' needs continuous options (Eq. 4 compares Q(s,o+) and "
+                "Q(s,o-)); with discrete=True use 'learned' (HAS-CO) or 'always'"
+            )
+        if self.termination == "learned" and not self.discrete:
+            raise ValueError("termination='learned' is HAS-CO's and needs discrete=True")
+        if not 0.0 <= self.eta <= 1.0:
+            raise ValueError(f"eta must be in [0, 1], got {self.eta}")
+        if not 0.0 <= self.ell <= 1.0:
+            raise ValueError(f"ell must be in [0, 1], got {self.ell}")
+        for name in ("gamma_high", "gamma_low", "tau"):
+            value = getattr(self, name)
+            if not 0.0 < value <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1], got {value}")
+        for name in ("lr", "alpha_init", "beta_temperature"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+
+
+class HASAgent(nn.Module):
+    """All HAS modules and learners for one env.
+
+    Args:
+        config: the :class:`HASConfig`.
+        obs_dim: size of ``"observation"`` (what the agent sees).
+        state_dim: size of ``"state"`` (what the discriminator reads).
+        action_spec: the env's action spec (a ``Bounded`` box).
+
+    Example:
+        >>> from torchrl.data import Bounded
+        >>> agent = HASAgent(HASConfig(option_dim=3), obs_dim=4, state_dim=2,
+        ...                  action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+        >>> [type(m).__name__ for m in agent.policy.module]
+        ['ObservationNorm', 'ProbabilisticActor', 'HASTermination', 'ProbabilisticActor']
+    """
+
+    def __init__(self, config: HASConfig, obs_dim: int, state_dim: int, action_spec: Bounded):
+        super().__init__()
+        config.validate()
+        self.config = config
+        n, hidden = config.option_dim, tuple(config.hidden)
+        action_dim = action_spec.shape[-1]
+
+        self.obs_norm = ObservationNorm(obs_dim)
+        self.option_policy = make_option_policy(obs_dim, n, discrete=config.discrete, hidden=hidden)
+        termination_kwargs = dict(
+            eta=config.eta,
+            ell=config.ell,
+            incentive_sign=config.incentive_sign,
+            total_steps=config.total_steps,
+            temperature=config.beta_temperature,
+        )
+        self.termination_loss = None
+        if config.discrete:
+            self.termination_network = TerminationNetwork(obs_dim, n, hidden)
+            self.high_loss = DiscreteHighLevelSACLoss(
+                self.option_policy,
+                make_discrete_critic(obs_dim, n, hidden=hidden),
+                self.termination_network,
+                num_options=n,
+                alpha_init=config.alpha_init,
+            )
+            self.termination = HASTermination(
+                config.termination, termination_network=self.termination_network,
+                **termination_kwargs,
+            )
+            if config.termination == "learned":
+                self.termination_loss = TerminationLoss(
+                    self.termination_network, self.high_loss, xi=config.xi
+                )
+        else:
+            self.high_loss = HighLevelSACLoss(
+                self.option_policy,
+                make_critic(obs_dim, n, hidden=hidden, input_key=_keys.OPTION),
+                temperature=config.beta_temperature,
+                alpha_init=config.alpha_init,
+            )
+            self.termination = HASTermination.from_loss(
+                self.high_loss, config.termination, **termination_kwargs
+            )
+        self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
+
+        self.intra_policy = make_intra_option_policy(obs_dim, n, action_spec, hidden=hidden)
+        self.low_loss = LowLevelSACLoss(
+            self.intra_policy,
+            make_critic(
+                obs_dim, action_dim, hidden=hidden, extra_keys=[_keys.OPTION], extra_dim=n
+            ),
+            action_spec=action_spec,
+            alpha_init=config.alpha_init,
+        )
+        self.low_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_low)
+
+        self.discriminator = OptionDiscriminator(
+            state_dim,
+            n,
+            input_form=config.discriminator_input,
+            action_dim=action_dim,
+            discrete=config.discrete,
+            hidden=hidden,
+            learn_std=config.discriminator_learn_std,
+        )
+        self.intrinsic_reward = IntrinsicReward(self.discriminator)
+        self.discriminator_loss = DiscriminatorLoss(self.discriminator)
+
+        self.policy = TensorDictSequential(
+            self.obs_norm, self.option_policy, self.termination, self.intra_policy
+        )
+        self.target_updaters = {
+            "high": SoftUpdate(self.high_loss, tau=config.tau),
+            "low": SoftUpdate(self.low_loss, tau=config.tau),
+        }
+        self.optimizers = {
+            "high": torch.optim.Adam(self.high_loss.parameters(), lr=config.lr),
+            "low": torch.optim.Adam(self.low_loss.parameters(), lr=config.lr),
+            "discriminator": torch.optim.Adam(self.discriminator.parameters(), lr=config.lr),
+        }
+        if self.termination_loss is not None:
+            self.optimizers["termination"] = torch.optim.Adam(
+                self.termination_network.parameters(), lr=config.lr
+            )
+
+    # --- data statistics --------------------------------------------------------------------
+    def observe(self, batch: TensorDictBase) -> None:
+        """Adds a collected batch of env steps to the running input statistics."""
+        self.obs_norm.update(batch)
+        self.discriminator.update_norm(batch)
+
+    def set_training_step(self, step: int) -> None:
+        """t of the interruption incentive: the global env-step count."""
+        self.termination.set_training_step(step)
+
+    # --- the three (four) learners --------------------------------------------------------
+    def _step(self, name: str, loss: torch.Tensor) -> None:
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"non-finite {name} loss: {loss.item()}")
+        opt = self.optimizers[name]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    def update_low(self, batch: TensorDictBase) -> dict[str, float]:
+        """One SAC step of pi_o on the intrinsic reward, relabelled with the current q_psi."""
+        self.obs_norm(batch)
+        self.intrinsic_reward(batch)
+        out = self.low_loss(batch)
+        self._step("low", out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
+        self.target_updaters["low"].step()
+        return {
+            "loss_actor": out["loss_actor"].item(),
+            "loss_qvalue": out["loss_qvalue"].item(),
+            "alpha": out["alpha"].item(),
+            "intrinsic_reward": batch.get(("next", _keys.INTRINSIC_REWARD)).mean().item(),
+        }
+
+    def update_high(self, batch: TensorDictBase) -> dict[str, float]:
+        """One SAC step of pi_O and Q with the Eq. 6 target (and HAS-CO's termination)."""
+        self.obs_norm(batch)
+        out = self.high_loss(batch)
+        self._step("high", out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
+        self.target_updaters["high"].step()
+        metrics = {
+            "loss_actor": out["loss_actor"].item(),
+            "loss_qvalue": out["loss_qvalue"].item(),
+            "alpha": out["alpha"].item(),
+        }
+        if self.termination_loss is not None:
+            term = self.termination_loss(batch)
+            self._step("termination", term["loss_termination"])
+            metrics["loss_termination"] = term["loss_termination"].item()
+        return metrics
+
+    def update_discriminator(self, batch: TensorDictBase) -> dict[str, float]:
+        """One maximum-likelihood step of q_psi."""
+        out = self.discriminator_loss(batch)
+        self._step("discriminator", out["loss_discriminator"])
+        return {
+            "loss": out["loss_discriminator"].item(),
+            "log_prob": out["discriminator_log_prob"].item(),
+        }
+
+    def optimizer_state_dict(self) -> dict:
+        return {name: opt.state_dict() for name, opt in self.optimizers.items()}
+
+    def load_optimizer_state_dict(self, state: dict) -> None:
+        for name, opt in self.optimizers.items():
+            opt.load_state_dict(state[name])
+
+
+def log_uniform_prior(option_dim: int) -> float:
+    """log p(o) of the uniform prior on [-1, 1]^n."""
+    return -option_dim * math.log(2.0)
