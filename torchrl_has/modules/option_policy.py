@@ -20,6 +20,21 @@ from torchrl_has import _keys
 from torchrl_has.modules._nets import NormalHead, check_positive_int, mlp
 
 
+class _FloatOneHotCategorical(OneHotCategorical):
+    """TorchRL's ``OneHotCategorical`` with one-hot samples in the logits' float dtype.
+
+    TorchRL's samples (and mode) are int64, while the option spec, and every option
+    tensor downstream, is float32.
+    """
+
+    def sample(self, *args, **kwargs) -> torch.Tensor:
+        return super().sample(*args, **kwargs).to(self.logits.dtype)
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return super().mode.to(self.logits.dtype)
+
+
 def option_spec(option_dim: int, discrete: bool = False) -> Bounded | OneHot:
     """Spec of an option: a box [-1, 1]^n, or a one-hot vector over n options."""
     check_positive_int("option_dim", option_dim)
@@ -61,7 +76,7 @@ def make_option_policy(
     if discrete:
         net = mlp(obs_dim, option_dim, hidden)
         module = TensorDictModule(net, in_keys=[in_key], out_keys=["logits"])
-        dist_class, dist_kwargs = OneHotCategorical, {}
+        dist_class, dist_kwargs = _FloatOneHotCategorical, {}
         dist_keys = ["logits"]
     else:
         net = NormalHead(obs_dim, option_dim, hidden)
