@@ -12,7 +12,6 @@ termination's view of the high-level critic and its training-step counter among 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import torch
@@ -34,6 +33,7 @@ from torchrl_has.modules import (
     make_intra_option_policy,
     make_option_policy,
 )
+from torchrl_has.data import TransitionBuilder
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.modules.termination import MODES
 from torchrl_has.objectives import (
@@ -63,7 +63,8 @@ class HASConfig:
         hidden: hidden layer sizes of every network.
         gamma_high: discount per decision; gamma_low: per env step.
         tau: soft target update rate; lr: Adam learning rate of every learner.
-        alpha_init: initial entropy coefficient of both SAC levels.
+        alpha_init: initial entropy coefficient of both SAC levels (0.1: the Fetch reward
+            is -0.1 per step, and SAC's usual 1.0 would swamp it for thousands of updates).
         total_steps: T of Eq. 8, the training budget in env steps.
     """
 
@@ -83,7 +84,7 @@ class HASConfig:
     gamma_low: float = 0.99
     tau: float = 0.005
     lr: float = 3e-4
-    alpha_init: float = 1.0
+    alpha_init: float = 0.1
     total_steps: int = 100_000
 
     def validate(self) -> None:
@@ -113,7 +114,20 @@ class HASConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
-class HASAgent(nn.Module):
+class OptimizersMixin:
+    """Checkpointing of an agent's ``optimizers`` dict, one optimiser per learner."""
+
+    optimizers: dict[str, torch.optim.Optimizer]
+
+    def optimizer_state_dict(self) -> dict:
+        return {name: opt.state_dict() for name, opt in self.optimizers.items()}
+
+    def load_optimizer_state_dict(self, state: dict) -> None:
+        for name, opt in self.optimizers.items():
+            opt.load_state_dict(state[name])
+
+
+class HASAgent(OptimizersMixin, nn.Module):
     """All HAS modules and learners for one env.
 
     Args:
@@ -199,6 +213,10 @@ class HASAgent(nn.Module):
         self.intrinsic_reward = IntrinsicReward(self.discriminator)
         self.discriminator_loss = DiscriminatorLoss(self.discriminator)
 
+        # SACLoss registers its target-entropy buffer on first use; make it exist now so a
+        # fresh agent loads a trained agent's state_dict.
+        _ = self.high_loss.target_entropy, self.low_loss.target_entropy
+        self.builder = TransitionBuilder(config.k)
         self.policy = TensorDictSequential(
             self.obs_norm, self.option_policy, self.termination, self.intra_policy
         )
@@ -226,14 +244,29 @@ class HASAgent(nn.Module):
         """t of the interruption incentive: the global env-step count."""
         self.termination.set_training_step(step)
 
+    # --- data: per-step and per-decision transitions ---------------------------------------
+    def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
+        """Splits a collector batch into the low-level and high-level transitions."""
+        low, high = self.builder(batch)
+        return {"low": low, "high": high}
+
+    def learners(self) -> dict[str, str]:
+        """Learner name -> the replay buffer it samples from."""
+        return {"low": "low", "high": "high", "discriminator": "low"}
+
+    def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
+        """One update of learner ``name`` on a sampled batch."""
+        return getattr(self, f"update_{name}")(batch)
+
+    def builder_state(self) -> dict:
+        return self.builder.state_dict()
+
+    def load_builder_state(self, state: dict) -> None:
+        self.builder.load_state_dict(state)
+
     # --- the three (four) learners --------------------------------------------------------
     def _step(self, name: str, loss: torch.Tensor) -> None:
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"non-finite {name} loss: {loss.item()}")
-        opt = self.optimizers[name]
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+        optimizer_step(name, self.optimizers[name], loss)
 
     def update_low(self, batch: TensorDictBase) -> dict[str, float]:
         """One SAC step of pi_o on the intrinsic reward, relabelled with the current q_psi."""
@@ -275,14 +308,24 @@ class HASAgent(nn.Module):
             "log_prob": out["discriminator_log_prob"].item(),
         }
 
-    def optimizer_state_dict(self) -> dict:
-        return {name: opt.state_dict() for name, opt in self.optimizers.items()}
-
-    def load_optimizer_state_dict(self, state: dict) -> None:
-        for name, opt in self.optimizers.items():
-            opt.load_state_dict(state[name])
 
 
-def log_uniform_prior(option_dim: int) -> float:
-    """log p(o) of the uniform prior on [-1, 1]^n."""
-    return -option_dim * math.log(2.0)
+class NonFiniteError(FloatingPointError):
+    """A learner produced a non-finite loss or gradient."""
+
+    def __init__(self, learner: str, what: str) -> None:
+        super().__init__(f"non-finite {what} in learner {learner!r}")
+        self.learner = learner
+
+
+def optimizer_step(name: str, optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    """Backward and step, refusing a non-finite loss or gradient (the parameters stay as they were)."""
+    if not torch.isfinite(loss):
+        raise NonFiniteError(name, f"loss ({loss.item()})")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+    grad_norm = torch.nn.utils.get_total_norm([p.grad for p in params]) if params else None
+    if grad_norm is not None and not torch.isfinite(grad_norm):
+        raise NonFiniteError(name, "gradient")
+    optimizer.step()

@@ -1,13 +1,20 @@
-"""A HAS training loop built from TorchRL parts: collector, two replay buffers, three learners.
+"""The training loop for HAS and the flat baselines, with checkpoints and exact resume.
 
-``train`` is what the recipes and the learning tests run. It reads straight through:
+:class:`Trainer` reads straight through (``run``):
 
-1. envs: the task with the :class:`OptionScheduler` transform, a separate eval env;
-2. the agent (:class:`HASAgent`) and a TorchRL ``Collector`` running its policy;
-3. per batch: update the input statistics, split into low- and high-level transitions
-   (:class:`TransitionBuilder`), extend both replay buffers, set the incentive's global
-   step, then run each learner its configured number of updates per collected frame;
-4. every ``eval_interval`` iterations: deterministic evaluation episodes.
+1. envs: the task (with :class:`OptionScheduler` for HAS, ``FrameSkipTransform`` for SACR)
+   and a separate evaluation env;
+2. the agent (:class:`HASAgent` or :class:`FlatSACAgent`) and a TorchRL ``Collector``;
+3. per batch: update the input statistics, split into each learner's transitions, extend
+   the replay buffers, set the interruption incentive's global step, run each learner its
+   configured number of updates per collected env step (soft target updates inside);
+4. every ``eval_interval`` iterations: deterministic evaluation episodes; every
+   ``checkpoint_interval`` iterations, and when stopped by SIGINT/SIGTERM: a checkpoint.
+
+A checkpoint holds everything the run depends on: modules, optimisers and entropy
+coefficients, both replay buffers, the transition builder's kept steps, the collector's
+counters and current env step, the toy env's internal state, the global step and every RNG,
+so that on the CPU a resumed run produces the same metrics as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -15,26 +22,36 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
+import random
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import FrameSkipTransform
 
 from torchrl_has import _keys
-from torchrl_has.agent import HASAgent, HASConfig
-from torchrl_has.data import TransitionBuilder, option_run_lengths, switch_rate
-from torchrl_has.envs import make_env
-from torchrl_has.evaluation import evaluate, episode_metrics, first_episodes
+from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
+from torchrl_has.data import option_run_lengths, switch_rate
+from torchrl_has.envs import PointMassEnv, make_env
+from torchrl_has.evaluation import evaluate
+from torchrl_has.flat import FlatSACAgent, SACConfig
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.transforms import OptionScheduler
 
 log = logging.getLogger(__name__)
 
+ALGORITHMS = ("has", "sac")
 FETCH_EPISODE_STEPS = 50
+CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_VERSION = 1
 
 
 @dataclass
@@ -43,24 +60,31 @@ class TrainConfig:
 
     Attributes:
         task: a task of :data:`torchrl_has.envs.TASKS`.
-        seed: seeds torch, numpy and the envs.
-        total_frames: env steps of training.
+        seed: seeds torch, numpy, python and the envs.
+        algorithm: ``"has"`` or ``"sac"`` (flat SAC; SACR with ``action_repeat > 1``).
+        action_repeat: each flat-SAC action is repeated this many env steps (SACR).
+        total_frames: env steps of training (the same budget for every algorithm).
         frames_per_batch: env steps per collector batch (all envs together).
         num_envs: envs stepped together by the collector.
         warmup_frames: env steps collected before the first update.
-        low_updates_per_frame, high_updates_per_frame, discriminator_updates_per_frame:
-            updates of each learner per collected env step (fractions accumulate).
+        low_updates_per_frame: updates of the low level (flat SAC: of SAC) per env step.
+        high_updates_per_frame, discriminator_updates_per_frame: the other HAS learners'.
         batch_size: replay sample size of every learner.
-        buffer_size: low-level buffer capacity (env steps); the high level keeps
-            ``buffer_size // k`` decision transitions.
+        buffer_size: low-level (and flat) buffer capacity in transitions; the high level
+            keeps ``buffer_size // k``.
         eval_interval: evaluate every this many collector iterations (and at the end).
         eval_episodes: deterministic episodes per evaluation (the paper: 20).
         eval_envs: envs of the evaluation env.
-        agent: the :class:`HASConfig`.
+        checkpoint_interval: checkpoint every this many iterations (0: only at the end
+            and when stopped).
+        agent: the :class:`HASConfig` (flat SAC takes ``hidden``, ``lr``, ``gamma_low``,
+            ``tau`` and ``alpha_init`` from it).
     """
 
     task: str = "FetchReach"
     seed: int = 0
+    algorithm: str = "has"
+    action_repeat: int = 1
     total_frames: int = 6_000
     frames_per_batch: int = 50
     num_envs: int = 1
@@ -69,44 +93,76 @@ class TrainConfig:
     high_updates_per_frame: float = 0.25
     discriminator_updates_per_frame: float = 0.25
     batch_size: int = 256
-    buffer_size: int = 1_000_000
+    buffer_size: int = 200_000
     eval_interval: int = 20
     eval_episodes: int = 20
     eval_envs: int = 1
+    checkpoint_interval: int = 50
     agent: HASConfig = field(default_factory=HASConfig)
 
     def validate(self) -> None:
-        """Raises a ValueError naming the first setting out of its range."""
+        """Raises a ValueError saying which setting to change, before any work starts."""
+        from torchrl_has.envs import TASKS, _canonical_task
+
+        _canonical_task(self.task)  # raises with the list of tasks
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
         for name in ("total_frames", "frames_per_batch", "num_envs", "batch_size",
-                     "buffer_size", "eval_interval", "eval_episodes", "eval_envs"):
+                     "buffer_size", "eval_interval", "eval_episodes", "eval_envs",
+                     "action_repeat"):
             check_positive_int(name, getattr(self, name))
         check_positive_int("warmup_frames", self.warmup_frames, minimum=0)
-        if self.frames_per_batch % self.num_envs:
+        check_positive_int("checkpoint_interval", self.checkpoint_interval, minimum=0)
+        if self.action_repeat > 1 and self.algorithm != "sac":
+            raise ValueError("action_repeat > 1 is SACR's (algorithm='sac'); HAS repeats options via k")
+        if self.collector_frames_per_batch % self.num_envs:
             raise ValueError(
-                f"frames_per_batch ({self.frames_per_batch}) must be a multiple of "
-                f"num_envs ({self.num_envs})"
+                f"frames_per_batch / action_repeat ({self.collector_frames_per_batch}) must be "
+                f"a multiple of num_envs ({self.num_envs})"
             )
         if self.warmup_frames >= self.total_frames:
             raise ValueError(
                 f"warmup_frames ({self.warmup_frames}) must be < total_frames "
-                f"({self.total_frames}): no update would run"
+                f"({self.total_frames}): no update would run; lower warmup_frames or raise "
+                "total_frames"
+            )
+        if self.batch_size > self.buffer_size:
+            raise ValueError(
+                f"batch_size ({self.batch_size}) must be <= buffer_size ({self.buffer_size})"
             )
         for name in ("low_updates_per_frame", "high_updates_per_frame",
                      "discriminator_updates_per_frame"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+            value = getattr(self, name)
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
         self.agent.validate()
+        assert self.task in TASKS or _canonical_task(self.task) in TASKS
+
+    @property
+    def collector_frames_per_batch(self) -> int:
+        return max(self.frames_per_batch // self.action_repeat, 1)
 
 
 def seed_everything(seed: int) -> None:
-    torch.manual_seed(seed)
+    random.seed(seed)
     np.random.seed(seed)
+    torch.manual_seed(seed)
 
 
-def episode_limit(env) -> int:
-    """The env's time limit in steps (Fetch: 50; the toy: its ``max_steps``)."""
-    base = env.base_env
-    return int(getattr(base, "max_steps", None) or FETCH_EPISODE_STEPS)
+def rng_state() -> dict:
+    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+
+
+def set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+
+
+def episode_limit(env, action_repeat: int = 1) -> int:
+    """The env's time limit in agent steps (Fetch: 50 env steps; the toy: its ``max_steps``)."""
+    steps = int(getattr(env.base_env, "max_steps", None) or FETCH_EPISODE_STEPS)
+    return math.ceil(steps / action_repeat)
 
 
 def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int):
@@ -116,19 +172,34 @@ def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int):
     return env
 
 
-def make_agent(env, config: HASConfig) -> HASAgent:
-    """A :class:`HASAgent` sized from the env's specs."""
+def make_train_env(cfg: TrainConfig, *, seed: int, num_envs: int):
+    """HAS: the scheduler transform; SACR: TorchRL's FrameSkipTransform (rewards summed)."""
+    if cfg.algorithm == "has":
+        return make_has_env(cfg.task, cfg.agent, seed=seed, num_envs=num_envs)
+    env = make_env(cfg.task, seed=seed, num_envs=num_envs)
+    if cfg.action_repeat > 1:
+        env.append_transform(FrameSkipTransform(cfg.action_repeat))
+    return env
+
+
+def make_agent(env, config: HASConfig | TrainConfig):
+    """The agent for ``config`` (a :class:`HASConfig` builds HAS), sized from the env's specs."""
     spec = env.observation_spec
-    return HASAgent(
-        config,
-        obs_dim=spec[_keys.OBSERVATION].shape[-1],
-        state_dim=spec[_keys.STATE].shape[-1],
-        action_spec=env.full_action_spec[_keys.ACTION],
-    )
+    obs_dim = spec[_keys.OBSERVATION].shape[-1]
+    action_spec = env.full_action_spec[_keys.ACTION]
+    if isinstance(config, TrainConfig):
+        if config.algorithm == "sac":
+            a = config.agent
+            sac = SACConfig(hidden=tuple(a.hidden), gamma=a.gamma_low, tau=a.tau, lr=a.lr,
+                            alpha_init=a.alpha_init)
+            return FlatSACAgent(sac, obs_dim, action_spec)
+        config = config.agent
+    return HASAgent(config, obs_dim=obs_dim, state_dim=spec[_keys.STATE].shape[-1],
+                    action_spec=action_spec)
 
 
 class _Credit:
-    """Turns a fractional number of updates per frame into whole updates per batch."""
+    """Turns a fractional number of updates per env step into whole updates per batch."""
 
     def __init__(self, per_frame: float) -> None:
         self.per_frame = per_frame
@@ -141,120 +212,313 @@ class _Credit:
         return n
 
 
-def train(
-    cfg: TrainConfig,
-    *,
-    log_metrics: Callable[[dict[str, float], int], None] | None = None,
-    on_batch: Callable[[int, dict[str, float]], None] | None = None,
-) -> dict:
-    """Trains HAS and returns ``{"evals": [...], "final": {...}, "agent": agent}``.
+class TrainingStopped(KeyboardInterrupt):
+    """The run was stopped by SIGINT/SIGTERM after writing a checkpoint."""
+
+    def __init__(self, checkpoint: Path | None) -> None:
+        super().__init__(f"training stopped; checkpoint written to {checkpoint}")
+        self.checkpoint = checkpoint
+
+
+def _env_state(env) -> dict | None:
+    """Internal state of a base env that can be restored exactly (the toy), else None."""
+    base = env.base_env
+    if isinstance(base, PointMassEnv):
+        return {"pos": base._pos.clone(), "goal": base._goal.clone(),
+                "count": base._count.clone(), "rng": base.rng.get_state()}
+    return None
+
+
+def _load_env_state(env, state: dict | None) -> None:
+    base = env.base_env
+    if state is None or not isinstance(base, PointMassEnv):
+        return
+    base._pos, base._goal, base._count = state["pos"], state["goal"], state["count"]
+    base.rng.set_state(state["rng"])
+
+
+class Trainer:
+    """One training run; ``run()`` trains, ``save``/``resume`` checkpoint it.
 
     Args:
-        cfg: the run's settings.
-        log_metrics: called as ``log_metrics(metrics, step)`` with ``train/…``,
-            ``eval/…``, ``has/…`` and ``time/…`` scalars (e.g. a TorchRL logger).
-        on_batch: called after every collector batch with (frames, latest metrics), for a
-            progress bar.
+        cfg: the run's settings (validated before anything is built).
+        run_dir: where checkpoints go (``None``: no checkpoints).
+        log_metrics: called as ``log_metrics(metrics, step)`` with ``train/…``, ``eval/…``,
+            ``has/…`` and ``time/…`` scalars.
+        on_batch: called after every batch with (env steps, latest metrics), for progress bars.
     """
-    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, total_steps=cfg.total_frames))
-    cfg.validate()
-    seed_everything(cfg.seed)
-    env = make_has_env(cfg.task, cfg.agent, seed=cfg.seed, num_envs=cfg.num_envs)
-    eval_env = make_has_env(cfg.task, cfg.agent, seed=cfg.seed + 10_000, num_envs=cfg.eval_envs)
-    max_steps = episode_limit(env)
-    agent = make_agent(env, cfg.agent)
-    collector = Collector(
-        env,
-        agent.policy,
-        frames_per_batch=cfg.frames_per_batch,
-        total_frames=cfg.total_frames,
-    )
-    low_rb = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(cfg.buffer_size), batch_size=cfg.batch_size
-    )
-    high_rb = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(max(cfg.buffer_size // cfg.agent.k, 1)),
-        batch_size=cfg.batch_size,
-    )
-    builder = TransitionBuilder(cfg.agent.k)
-    credits = {
-        "low": _Credit(cfg.low_updates_per_frame),
-        "high": _Credit(cfg.high_updates_per_frame),
-        "discriminator": _Credit(cfg.discriminator_updates_per_frame),
-    }
-    learners = {
-        "low": (agent.update_low, low_rb),
-        "high": (agent.update_high, high_rb),
-        "discriminator": (agent.update_discriminator, low_rb),
-    }
-    log_metrics = log_metrics or (lambda metrics, step: None)
-    evals: list[dict[str, float]] = []
-    frames = 0
-    latest: dict[str, float] = {}
-    n_updates = dict.fromkeys(learners, 0)
-    start = time.perf_counter()
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        run_dir: str | Path | None = None,
+        *,
+        log_metrics: Callable[[dict[str, float], int], None] | None = None,
+        on_batch: Callable[[int, dict[str, float]], None] | None = None,
+    ) -> None:
+        cfg = dataclasses.replace(
+            cfg, agent=dataclasses.replace(cfg.agent, total_steps=cfg.total_frames)
+        )
+        cfg.validate()
+        self.cfg = cfg
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.log_metrics = log_metrics or (lambda metrics, step: None)
+        self.on_batch = on_batch
+        seed_everything(cfg.seed)
+        self.env = make_train_env(cfg, seed=cfg.seed, num_envs=cfg.num_envs)
+        self.eval_env = make_train_env(cfg, seed=cfg.seed + 10_000, num_envs=cfg.eval_envs)
+        self.max_eval_steps = episode_limit(self.env, cfg.action_repeat)
+        self.agent = make_agent(self.env, cfg)
+        self.collector = Collector(
+            self.env, self.agent.policy,
+            frames_per_batch=cfg.collector_frames_per_batch, total_frames=-1,
+        )
+        capacity = {"low": cfg.buffer_size, "sac": cfg.buffer_size,
+                    "high": max(cfg.buffer_size // cfg.agent.k, cfg.batch_size)}
+        self.buffers = {
+            name: TensorDictReplayBuffer(storage=LazyTensorStorage(capacity[name]),
+                                         batch_size=cfg.batch_size)
+            for name in set(self.agent.learners().values())
+        }
+        per_frame = {"low": cfg.low_updates_per_frame, "sac": cfg.low_updates_per_frame,
+                     "high": cfg.high_updates_per_frame,
+                     "discriminator": cfg.discriminator_updates_per_frame}
+        self.credits = {name: _Credit(per_frame[name]) for name in self.agent.learners()}
+        self.frames = 0
+        self.iteration = 0
+        self.evals: list[dict[str, float]] = []
+        self.n_updates = dict.fromkeys(self.agent.learners(), 0)
+        self._stop_signal: int | None = None
+
+    # --- the loop --------------------------------------------------------------------------------
+    def run(self) -> dict:
+        """Trains until ``total_frames`` env steps; returns evaluations and final figures."""
+        cfg = self.cfg
+        handlers = self._install_signal_handlers()
+        start = time.perf_counter()
+        frames_at_start = self.frames
+        try:
+            collector_iter = iter(self.collector)
+            while self.frames < cfg.total_frames:
+                t0 = time.perf_counter()
+                batch = next(collector_iter)
+                t1 = time.perf_counter()
+                metrics = self._process(batch)
+                t2 = time.perf_counter()
+                try:
+                    metrics.update(self._updates(batch.numel() * cfg.action_repeat))
+                except NonFiniteError as err:
+                    kept = self.checkpoint_path if self.checkpoint_path and self.checkpoint_path.exists() else None
+                    raise RuntimeError(
+                        f"{err} at env step {self.frames} (iteration {self.iteration}); stopping. "
+                        f"The last good checkpoint is kept: {kept}"
+                    ) from err
+                t3 = time.perf_counter()
+                self.iteration += 1
+                metrics["time/collect"] = t1 - t0
+                metrics["time/process"] = t2 - t1
+                metrics["time/update"] = t3 - t2
+                metrics["time/fps"] = (self.frames - frames_at_start) / (t3 - start)
+                last = self.frames >= cfg.total_frames
+                if self.iteration % cfg.eval_interval == 0 or last:
+                    metrics.update(self._evaluate())
+                    metrics["time/eval"] = time.perf_counter() - t3
+                self.log_metrics(metrics, self.frames)
+                if self.on_batch is not None:
+                    self.on_batch(self.frames, metrics)
+                if self.run_dir is not None and (
+                    last
+                    or self._stop_signal is not None
+                    or (cfg.checkpoint_interval and self.iteration % cfg.checkpoint_interval == 0)
+                ):
+                    self.save()
+                if self._stop_signal is not None:
+                    raise TrainingStopped(self.checkpoint_path)
+        finally:
+            self._restore_signal_handlers(handlers)
+        wall = time.perf_counter() - start
+        return {"evals": self.evals, "final": self.final_figures(wall, self.frames - frames_at_start)}
+
+    def close(self) -> None:
+        self.collector.shutdown()
+        self.eval_env.close()
+
+    def final_figures(self, wall: float, frames_this_session: int) -> dict:
+        tail = max(1, math.ceil(0.1 * len(self.evals)))
+        success = [e["eval/success_rate"] for e in self.evals]
+        return {
+            "frames": self.frames,
+            "wall_clock_s": wall,
+            "fps": frames_this_session / wall if wall > 0 else float("nan"),
+            "updates": dict(self.n_updates),
+            "final_success_rate": success[-1],
+            "terminal_success_rate": sum(success[-tail:]) / tail,
+            "mean_success_rate": sum(success) / len(success),
+        }
+
+    def _process(self, batch: TensorDictBase) -> dict[str, float]:
+        self.frames += batch.numel() * self.cfg.action_repeat
+        self.agent.set_training_step(self.frames)
+        self.agent.observe(batch)
+        for name, transitions in self.agent.transitions(batch).items():
+            if transitions.numel():
+                self.buffers[name].extend(transitions)
+        metrics = batch_metrics(batch)
+        if self.cfg.algorithm == "has":
+            metrics["has/incentive"] = self.agent.termination.incentive()
+        return metrics
+
+    def _updates(self, frames: int) -> dict[str, float]:
+        metrics: dict[str, float] = {}
+        warm = self.frames >= self.cfg.warmup_frames
+        for name, buffer_name in self.agent.learners().items():
+            n = self.credits[name](frames)
+            rb = self.buffers[buffer_name]
+            if not warm or len(rb) < self.cfg.batch_size:
+                continue
+            for _ in range(n):
+                out = self.agent.update(name, rb.sample())
+                self.n_updates[name] += 1
+            if n:
+                metrics.update({f"train/{name}/{k}": v for k, v in out.items()})
+        # the scheduling-side figures under has/ (HAS-SPEC "Seen here": log beta's spread)
+        for src, dst in (("train/low/intrinsic_reward", "has/intrinsic_reward"),
+                         ("train/discriminator/log_prob", "has/discriminator_log_prob"),
+                         ("train/high/alpha", "has/alpha_high"),
+                         ("train/low/alpha", "has/alpha_low")):
+            if src in metrics:
+                metrics[dst] = metrics[src]
+        return metrics
+
+    def _evaluate(self) -> dict[str, float]:
+        result = evaluate(self.agent.policy, self.eval_env, self.cfg.eval_episodes, self.max_eval_steps)
+        result = {f"eval/{k}": v for k, v in result.items()}
+        result["frames"] = self.frames
+        self.evals.append(result)
+        return result
+
+    # --- stopping by signal -------------------------------------------------------------------
+    def _install_signal_handlers(self):
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+
+        def request_stop(signum, frame):
+            if self._stop_signal is not None:  # a second Ctrl-C stops at once
+                raise KeyboardInterrupt
+            self._stop_signal = signum
+            log.warning("signal %s: stopping after this batch and writing a checkpoint", signum)
+
+        return {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    @staticmethod
+    def _restore_signal_handlers(handlers) -> None:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+
+    # --- checkpoints --------------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> Path | None:
+        return None if self.run_dir is None else self.run_dir / CHECKPOINT
+
+    def state_dict(self) -> dict:
+        return {
+            "version": CHECKPOINT_VERSION,
+            "config": dataclasses.asdict(self.cfg),
+            "agent": self.agent.state_dict(),
+            "optimizers": self.agent.optimizer_state_dict(),
+            "builder": self.agent.builder_state(),
+            "buffers": {name: rb.state_dict() for name, rb in self.buffers.items()},
+            "collector": self.collector.state_dict(),
+            "carrier": self.collector._carrier.clone(),
+            "env": _env_state(self.env),
+            "eval_env": _env_state(self.eval_env),
+            "frames": self.frames,
+            "iteration": self.iteration,
+            "evals": self.evals,
+            "credits": {name: c.credit for name, c in self.credits.items()},
+            "n_updates": self.n_updates,
+            "rng": rng_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint version {state.get('version')} != {CHECKPOINT_VERSION}")
+        self.agent.load_state_dict(state["agent"])
+        self.agent.load_optimizer_state_dict(state["optimizers"])
+        self.agent.load_builder_state(state["builder"])
+        for name, rb in self.buffers.items():
+            rb.load_state_dict(state["buffers"][name])
+        self.collector.load_state_dict(state["collector"], strict=False)
+        # The collector restarts trajectories on load; continue the saved one instead.
+        self.collector._carrier.update(state["carrier"])
+        _load_env_state(self.env, state["env"])
+        _load_env_state(self.eval_env, state["eval_env"])
+        self.frames = state["frames"]
+        self.iteration = state["iteration"]
+        self.evals = list(state["evals"])
+        for name, credit in state["credits"].items():
+            self.credits[name].credit = credit
+        self.n_updates = dict(state["n_updates"])
+        self.agent.set_training_step(self.frames)
+        set_rng_state(state["rng"])
+
+    def save(self) -> Path:
+        """Writes the checkpoint atomically (a crash mid-write keeps the previous one)."""
+        if self.run_dir is None:
+            raise ValueError("this Trainer has no run_dir to save to")
+        for name, p in self.agent.named_parameters():
+            if not torch.isfinite(p).all():
+                raise RuntimeError(
+                    f"non-finite parameter {name} at env step {self.frames}; not overwriting "
+                    f"the last good checkpoint {self.checkpoint_path}"
+                )
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.run_dir / (CHECKPOINT + ".tmp")
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, self.checkpoint_path)
+        return self.checkpoint_path
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, **kwargs) -> Trainer:
+        """A Trainer continuing the run whose checkpoint is in ``run_dir``."""
+        path = Path(run_dir) / CHECKPOINT
+        if not path.exists():
+            raise FileNotFoundError(f"no checkpoint at {path}")
+        state = torch.load(path, weights_only=False)
+        trainer = cls(config_from_dict(state["config"]), run_dir, **kwargs)
+        trainer.load_state_dict(state)
+        return trainer
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    d = dict(d)
+    agent = dict(d.pop("agent"))
+    agent["hidden"] = tuple(agent["hidden"])
+    return TrainConfig(**d, agent=HASConfig(**agent))
+
+
+def train(cfg: TrainConfig, run_dir: str | Path | None = None, **kwargs) -> dict:
+    """Builds a :class:`Trainer`, runs it and returns ``{"evals", "final", "agent"}``."""
+    trainer = Trainer(cfg, run_dir, **kwargs)
     try:
-        for it, batch in enumerate(collector):
-            t0 = time.perf_counter()
-            n = batch.numel()
-            frames += n
-            agent.set_training_step(frames)
-            agent.observe(batch)
-            low, high = builder(batch)
-            low_rb.extend(low)
-            if high.numel():
-                high_rb.extend(high)
-            metrics = _batch_metrics(batch)
-            metrics["has/incentive"] = agent.termination.incentive()
-            t1 = time.perf_counter()
-            if frames >= cfg.warmup_frames:
-                for name, (update, rb) in learners.items():
-                    for _ in range(credits[name](n)):
-                        if len(rb) < cfg.batch_size:
-                            break
-                        out = update(rb.sample())
-                        n_updates[name] += 1
-                        for key, value in out.items():
-                            metrics[f"train/{name}/{key}"] = value
-            t2 = time.perf_counter()
-            metrics["time/collect_and_build"] = t1 - t0
-            metrics["time/update"] = t2 - t1
-            metrics["time/fps"] = frames / (t2 - start)
-            last = frames >= cfg.total_frames
-            if (it + 1) % cfg.eval_interval == 0 or last:
-                result = evaluate(agent.policy, eval_env, cfg.eval_episodes, max_steps)
-                result = {f"eval/{k}": v for k, v in result.items()}
-                result["frames"] = frames
-                evals.append(result)
-                metrics.update(result)
-                metrics["time/eval"] = time.perf_counter() - t2
-            log_metrics(metrics, frames)
-            latest = {**latest, **metrics}
-            if on_batch is not None:
-                on_batch(frames, latest)
+        result = trainer.run()
     finally:
-        collector.shutdown()
-        eval_env.close()
-    wall = time.perf_counter() - start
-    tail = max(1, math.ceil(0.1 * len(evals)))
-    final = {
-        "frames": frames,
-        "wall_clock_s": wall,
-        "fps": frames / wall,
-        "updates": n_updates,
-        "final_success_rate": evals[-1]["eval/success_rate"],
-        "terminal_success_rate": sum(e["eval/success_rate"] for e in evals[-tail:]) / tail,
-    }
-    return {"evals": evals, "final": final, "agent": agent}
+        trainer.close()
+    result["agent"] = trainer.agent
+    return result
 
 
-def _batch_metrics(batch) -> dict[str, float]:
+def batch_metrics(batch: TensorDictBase) -> dict[str, float]:
     """Training-episode and scheduling metrics of one collector batch."""
     metrics: dict[str, float] = {}
     done = batch.get(("next", _keys.DONE))
     if done.any():
         success = batch.get(("next", _keys.IS_SUCCESS))[done.squeeze(-1)]
         metrics["train/success_rate"] = success.float().mean().item()
+    if _keys.OPTION not in batch.keys():
+        return metrics
     lengths = option_run_lengths(batch)
     if len(lengths):
         metrics["has/option_length"] = lengths.mean().item()
@@ -267,6 +531,3 @@ def _batch_metrics(batch) -> dict[str, float]:
         metrics["has/beta_mean"] = beta.mean().item()
         metrics["has/beta_std"] = beta.std().item() if beta.numel() > 1 else 0.0
     return metrics
-
-
-__all__ = ["TrainConfig", "train", "make_has_env", "make_agent", "episode_metrics", "first_episodes"]

@@ -189,8 +189,12 @@ class IntrinsicReward(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         self.discriminator = discriminator
-        self.in_keys = list(discriminator.in_keys)
         self.out_keys = [out_key]
+
+    @property
+    def in_keys(self):
+        # the discriminator's, so that renaming its keys later is seen here too
+        return self.discriminator.in_keys
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

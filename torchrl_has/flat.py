@@ -1,0 +1,119 @@
+"""Flat SAC baselines (paper Fig. 4: SAC, and SACR = SAC with each action repeated k times).
+
+TorchRL's own pieces: a tanh-Gaussian ``ProbabilisticActor``, a ``ValueOperator`` critic,
+``SACLoss`` with TD(0) and ``SoftUpdate``. SACR wraps the env in TorchRL's
+``FrameSkipTransform`` (the action repeated k times, rewards summed). Inputs are
+standardised with the same :class:`ObservationNorm` as HAS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.modules import ProbabilisticActor, TanhNormal
+from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+
+from torchrl_has import _keys
+from torchrl_has.agent import OptimizersMixin, optimizer_step
+from torchrl_has.modules import ObservationNorm, make_critic
+from torchrl_has.modules._nets import NormalHead
+
+
+@dataclass
+class SACConfig:
+    """Flat SAC settings (shared names with :class:`~torchrl_has.agent.HASConfig`)."""
+
+    hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
+    gamma: float = 0.99
+    tau: float = 0.005
+    lr: float = 3e-4
+    alpha_init: float = 0.1
+
+    def validate(self) -> None:
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"tau must be in (0, 1], got {self.tau}")
+        for name in ("lr", "alpha_init"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+
+
+class FlatSACAgent(OptimizersMixin, nn.Module):
+    """SAC on the env's actions, with the interface the training loop expects of an agent.
+
+    Example:
+        >>> from torchrl.data import Bounded
+        >>> agent = FlatSACAgent(SACConfig(hidden=(16,)), obs_dim=4, action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+        >>> list(agent.learners())
+        ['sac']
+    """
+
+    def __init__(self, config: SACConfig, obs_dim: int, action_spec: Bounded):
+        super().__init__()
+        config.validate()
+        self.config = config
+        hidden = tuple(config.hidden)
+        act_dim = action_spec.shape[-1]
+        self.obs_norm = ObservationNorm(obs_dim)
+        actor = ProbabilisticActor(
+            TensorDictModule(
+                NormalHead(obs_dim, act_dim, hidden),
+                in_keys=[_keys.OBSERVATION_NORM],
+                out_keys=["loc", "scale"],
+            ),
+            in_keys=["loc", "scale"],
+            out_keys=[_keys.ACTION],
+            spec=action_spec,
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+            return_log_prob=True,
+        )
+        self.loss = SACLoss(
+            actor,
+            make_critic(obs_dim, act_dim, hidden=hidden),
+            action_spec=action_spec,
+            alpha_init=config.alpha_init,
+            delay_qvalue=True,
+        )
+        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
+        _ = self.loss.target_entropy  # registers its buffer now, for load_state_dict
+        self.actor = actor
+        self.policy = TensorDictSequential(self.obs_norm, actor)
+        self.target_updaters = {"sac": SoftUpdate(self.loss, tau=config.tau)}
+        self.optimizers = {"sac": torch.optim.Adam(self.loss.parameters(), lr=config.lr)}
+
+    def observe(self, batch: TensorDictBase) -> None:
+        self.obs_norm.update(batch)
+
+    def set_training_step(self, step: int) -> None:
+        """Flat SAC has no schedule; kept for the loop's agent interface."""
+
+    def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
+        return {"sac": batch.exclude("loc", "scale").reshape(-1)}
+
+    def learners(self) -> dict[str, str]:
+        """Learner name -> the buffer it samples from."""
+        return {"sac": "sac"}
+
+    def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
+        self.obs_norm(batch)
+        out = self.loss(batch)
+        optimizer_step(name, self.optimizers[name], out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
+        self.target_updaters[name].step()
+        return {
+            "loss_actor": out["loss_actor"].item(),
+            "loss_qvalue": out["loss_qvalue"].item(),
+            "alpha": out["alpha"].item(),
+        }
+
+    def builder_state(self) -> dict:
+        return {}
+
+    def load_builder_state(self, state: dict) -> None:
+        pass
