@@ -1,0 +1,24 @@
+# Set-up and entry points. Each target creates the environment and installs on first use.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: train test test-all
+
+$(BIN)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	# torch first, pinned: 2.13.0 is the CPU build on this machine's disk; an unpinned
+	# resolve could pull a multi-GB CUDA build.
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e ".[test]"
+	touch $@
+
+train: $(BIN)/.installed
+	MUJOCO_GL=egl $(BIN)/python recipes/train.py $(ARGS)
+
+test: $(BIN)/.installed
+	MUJOCO_GL=egl OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q $(ARGS)
+
+test-all: $(BIN)/.installed
+	MUJOCO_GL=egl OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -m "slow or not slow" $(ARGS)

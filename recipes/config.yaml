@@ -1,0 +1,76 @@
+# HAS training run. Every value can be overridden on the command line, e.g.
+#   python recipes/train.py env.task=PointMass collector.total_frames=4000 seed=1
+# Parametric ablations are overrides: scheduler.option_dim=2, scheduler.k=5.
+# Defaults mirror torchrl_has.train.TrainConfig / torchrl_has.agent.HASConfig
+# (tests/test_recipe_config.py keeps the two in step).
+defaults:
+  - variant: has            # has | has_incentive | has_dynamic | hidio | has_static | has_co | sac | sacr
+  - _self_
+
+seed: 0
+algorithm: has              # has | sac (set by the variant)
+action_repeat: 1            # SACR's k (set by the variant)
+resume: null                # a run directory: continue that run from its checkpoint
+
+env:
+  task: FetchReach          # FetchReach | FetchPush | FetchPickAndPlace | FetchSlide | PointMass
+  num_envs: 1
+
+collector:
+  total_frames: 6000        # env steps of training; also T of the interruption incentive (Eq. 8)
+  frames_per_batch: 50
+  warmup_frames: 1000       # env steps collected before the first update
+
+replay_buffer:
+  size: 200000              # low-level capacity in env steps (the high level keeps size // k);
+                            # a 2-core CPU collects ~50k env steps an hour
+  batch_size: 256
+
+optim:
+  lr: 3.0e-4
+  low_updates_per_frame: 0.5
+  high_updates_per_frame: 0.25
+  discriminator_updates_per_frame: 0.25
+  alpha_init: 0.1           # with the -0.1 step reward, SAC's usual 1.0 would swamp the reward
+  gamma_high: 0.99          # per decision
+  gamma_low: 0.99           # per env step
+  tau: 0.005
+
+network:
+  hidden: [256, 256]
+
+scheduler:
+  option_dim: 6             # n (number of options N when discrete)
+  k: 3                      # intra-option step
+  termination: adaptive     # adaptive (HAS) | always (static, HIDIO-like) | learned (HAS-CO)
+  discrete: false
+  eta: 0.1                  # interruption incentive size
+  ell: 0.4                  # its duration as a fraction of training
+  incentive_sign: -1        # -1: the printed sign of Eq. 8; +1: the other reading
+  beta_temperature: 1.0
+  xi: 0.01                  # HAS-CO termination margin
+
+discriminator:
+  input: state              # state | state_action | state_difference
+  learn_std: true
+
+checkpoint:
+  interval: 50              # collector iterations between checkpoints (0: only at the end / on stop)
+
+eval:
+  interval: 20              # collector iterations between evaluations
+  episodes: 20
+  envs: 1
+
+logger:
+  backends: [csv, wandb]    # any of csv, wandb
+  wandb_mode: offline       # offline by default: no server or account needed; "online" to sync
+  project: torchrl_has
+  exp_name: null            # default: <variant>_<task>_s<seed>
+
+hydra:
+  run:
+    dir: runs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${variant_name}_${env.task}_s${seed}
+  sweep:
+    dir: runs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${variant_name}_${env.task}_s${seed}

@@ -1,0 +1,7 @@
+# @package _global_
+# HAS-CO (Fig. 5): discrete options (one-hot over option_dim), switch from a termination
+# network trained by the option-critic / A2OC advantage loss.
+variant_name: has_co
+scheduler:
+  discrete: true
+  termination: learned
