@@ -4,8 +4,8 @@
 # Defaults mirror torchrl_has.train.TrainConfig / torchrl_has.agent.HASConfig
 # (tests/test_recipe_config.py keeps the two in step).
 defaults:
-  - variant: has            # has | has_incentive | has_dynamic | hidio | has_static | has_co | sac | sacr
   - _self_
+  - variant: has            # has | has_incentive | has_dynamic | hidio | has_static | has_co | sac | sacr
 
 seed: 0
 algorithm: has              # has | sac (set by the variant)

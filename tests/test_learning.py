@@ -9,7 +9,18 @@ from torchrl_has.envs import make_env
 from torchrl_has.evaluation import episode_metrics, first_episodes
 from torchrl_has.train import TrainConfig, train
 
-TOY_AGENT = HASConfig(option_dim=2, hidden=(64, 64), lr=1e-3, alpha_init=0.1, gamma_high=0.95)
+# The toy's state is a position without velocities: the discriminator reads the state
+# difference (HAS-SPEC: "state" fails there), with a fixed std so the intrinsic reward's
+# scale does not drift while the high level learns on top of the skills.
+TOY_AGENT = HASConfig(
+    option_dim=2,
+    hidden=(64, 64),
+    lr=1e-3,
+    alpha_init=0.1,
+    gamma_high=0.95,
+    discriminator_input="state_difference",
+    discriminator_learn_std=False,
+)
 
 
 def toy_config(**overrides) -> TrainConfig:

@@ -531,3 +531,23 @@ def batch_metrics(batch: TensorDictBase) -> dict[str, float]:
         metrics["has/beta_mean"] = beta.mean().item()
         metrics["has/beta_std"] = beta.std().item() if beta.numel() > 1 else 0.0
     return metrics
+
+
+def load_trained(run_dir: str | Path) -> tuple[TrainConfig, HASAgent | FlatSACAgent]:
+    """The config and the trained agent of a run directory (from its ``checkpoint.pt``).
+
+    For analyses: the agent's ``policy`` acts as in training (use
+    ``set_exploration_type(ExplorationType.DETERMINISTIC)`` for evaluation behaviour).
+    """
+    path = Path(run_dir) / CHECKPOINT
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    state = torch.load(path, weights_only=False)
+    cfg = config_from_dict(state["config"])
+    env = make_train_env(cfg, seed=cfg.seed, num_envs=1)
+    try:
+        agent = make_agent(env, cfg)
+    finally:
+        env.close()
+    agent.load_state_dict(state["agent"])
+    return cfg, agent

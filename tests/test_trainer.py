@@ -1,0 +1,191 @@
+"""The training loop: every variant trains, seeded runs repeat, checkpoints resume exactly."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import signal
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_has.agent import HASConfig
+from torchrl_has.train import CHECKPOINT, Trainer, TrainConfig, TrainingStopped, train
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes"))
+from utils import make_train_config  # noqa: E402
+
+VARIANTS = sorted(p.stem for p in (ROOT / "recipes" / "variant").glob("*.yaml"))
+TINY = [
+    "env.task=PointMass",
+    "env.num_envs=2",
+    "collector.total_frames=96",
+    "collector.frames_per_batch=12",
+    "collector.warmup_frames=24",
+    "replay_buffer.batch_size=8",
+    "replay_buffer.size=1000",
+    "optim.high_updates_per_frame=1.0",
+    "optim.discriminator_updates_per_frame=0.5",
+    "network.hidden=[8]",
+    "eval.interval=4",
+    "eval.episodes=2",
+    "eval.envs=2",
+    "checkpoint.interval=0",
+]
+
+
+def recipe_config(*overrides: str) -> TrainConfig:
+    with initialize_config_dir(str(ROOT / "recipes"), version_base="1.3"):
+        return make_train_config(compose("config", overrides=list(overrides)))
+
+
+def _learner_params(trainer: Trainer) -> dict[str, list[torch.Tensor]]:
+    agent = trainer.agent
+    if trainer.cfg.algorithm == "sac":
+        return {"sac": list(agent.loss.parameters())}
+    groups = {
+        "low": list(agent.low_loss.parameters()),
+        "high": list(agent.high_loss.parameters()),
+        "discriminator": list(agent.discriminator.parameters()),
+    }
+    if agent.termination_loss is not None:
+        groups["termination"] = list(agent.termination_network.parameters())
+    return groups
+
+
+def test_the_paper_variants_are_all_there():
+    assert set(VARIANTS) >= {"has", "has_incentive", "has_dynamic", "hidio", "has_static",
+                             "has_co", "sac", "sacr"}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_every_variant_trains_each_learner(variant):
+    cfg = recipe_config(f"variant={variant}", *TINY)
+    trainer = Trainer(cfg)
+    before = {k: [p.detach().clone() for p in v] for k, v in _learner_params(trainer).items()}
+    try:
+        result = trainer.run()
+    finally:
+        trainer.close()
+    for name, n in result["final"]["updates"].items():
+        assert n > 0, f"{variant}: learner {name} never updated"
+    for name, params in _learner_params(trainer).items():
+        changed = any(not torch.equal(a, b) for a, b in zip(before[name], params))
+        assert changed, f"{variant}: {name}'s parameters did not change"
+    assert result["evals"] and 0.0 <= result["final"]["final_success_rate"] <= 1.0
+
+
+def test_variant_settings_reach_the_config():
+    assert recipe_config("variant=has_incentive").agent.eta == 0.0
+    assert recipe_config("variant=has_dynamic").agent.termination == "always"
+    hidio = recipe_config("variant=hidio").agent
+    assert (hidio.termination, hidio.discriminator_input) == ("always", "state_action")
+    assert recipe_config("variant=has_static").agent.k == 1
+    co = recipe_config("variant=has_co").agent
+    assert co.discrete and co.termination == "learned"
+    sacr = recipe_config("variant=sacr")
+    assert (sacr.algorithm, sacr.action_repeat) == ("sac", 3)
+    assert recipe_config("scheduler.option_dim=2", "scheduler.k=5").agent.option_dim == 2
+
+
+def _metrics_without_time(log):
+    return [(step, {k: v for k, v in m.items() if not k.startswith("time/")}) for step, m in log]
+
+
+def _tiny_has(**overrides) -> TrainConfig:
+    return dataclasses.replace(recipe_config(*TINY, "collector.total_frames=144"), **overrides)
+
+
+def test_two_seeded_runs_give_identical_metrics():
+    logs = []
+    for _ in range(2):
+        log = []
+        train(_tiny_has(), log_metrics=lambda m, s, log=log: log.append((s, dict(m))))
+        logs.append(_metrics_without_time(log))
+    assert logs[0] == logs[1]
+    other = []
+    train(_tiny_has(seed=1), log_metrics=lambda m, s: other.append((s, dict(m))))
+    assert _metrics_without_time(other) != logs[0]
+
+
+@pytest.mark.parametrize("variant", ["has", "sac"])
+def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
+    cfg = dataclasses.replace(recipe_config(f"variant={variant}", *TINY, "collector.total_frames=144"))
+    full = []
+    train(cfg, tmp_path / "full", log_metrics=lambda m, s: full.append((s, dict(m))))
+
+    # Ctrl-C after the 5th batch: the run stops at the batch's end with a checkpoint
+    cut = []
+
+    def interrupt(frames, metrics):
+        if frames == 5 * cfg.frames_per_batch:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    trainer = Trainer(cfg, tmp_path / "cut", log_metrics=lambda m, s: cut.append((s, dict(m))),
+                      on_batch=interrupt)
+    with pytest.raises(TrainingStopped):
+        trainer.run()
+    trainer.close()
+    assert (tmp_path / "cut" / CHECKPOINT).exists()
+    assert cut[-1][0] == 5 * cfg.frames_per_batch
+
+    resumed = Trainer.resume(tmp_path / "cut", log_metrics=lambda m, s: cut.append((s, dict(m))))
+    assert resumed.frames == 5 * cfg.frames_per_batch
+    try:
+        resumed.run()
+    finally:
+        resumed.close()
+    assert _metrics_without_time(cut) == _metrics_without_time(full)
+
+
+def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):
+    cfg = dataclasses.replace(_tiny_has(), checkpoint_interval=2)
+    digest = {}
+
+    def poison(frames, metrics):
+        path = tmp_path / CHECKPOINT
+        if frames == 5 * cfg.frames_per_batch:  # after the checkpoint of iteration 4
+            digest["kept"] = hashlib.sha256(path.read_bytes()).hexdigest()
+            with torch.no_grad():
+                next(trainer.agent.low_loss.qvalue_network_params.values(True, True)).fill_(float("nan"))
+
+    trainer = Trainer(cfg, tmp_path, on_batch=poison)
+    with pytest.raises(RuntimeError, match=r"learner 'low' at env step \d+"):
+        trainer.run()
+    trainer.close()
+    assert hashlib.sha256((tmp_path / CHECKPOINT).read_bytes()).hexdigest() == digest["kept"]
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["env.task=FetchJump"], "task"),
+        (["scheduler.k=0"], "k must be"),
+        (["scheduler.option_dim=0"], "option_dim"),
+        (["collector.total_frames=500", "collector.warmup_frames=1000"], "warmup_frames"),
+        (["env.num_envs=3"], "multiple of num_envs"),
+        (["replay_buffer.batch_size=512", "replay_buffer.size=256"], "batch_size"),
+        (["scheduler.eta=2"], "eta"),
+        (["scheduler.ell=-0.1"], "ell"),
+        (["scheduler.termination=adaptive", "scheduler.discrete=true"], "discrete"),
+        (["algorithm=dqn"], "algorithm"),
+    ],
+)
+def test_a_bad_config_fails_before_any_work(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        recipe_config(*overrides)
+
+
+def test_resume_refuses_a_missing_checkpoint(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        Trainer.resume(tmp_path)
+
+
+def test_train_config_defaults_are_valid():
+    TrainConfig().validate()
+    HASConfig().validate()
