@@ -23,7 +23,7 @@ OPTION_ESTIMATE = "option_estimate"  # o+: sampled from the option policy at thi
 OPTION_ESTIMATE_LOG_PROB = "option_estimate_log_prob"
 PREV_OPTION = "prev_option"  # o-: the option active before this step's decision
 SWITCH = "switch"  # whether the activated option is o+ (True) or o- (False)
-BETA = "beta"  # the switch probability used at this step
+BETA = "beta"  # the probability this step switched with (1 at episode start, 0 between decisions)
 
 IS_DECISION = "is_decision"  # a scheduling decision happens at this step
 STEPS_SINCE_DECISION = "steps_since_decision"

@@ -246,15 +246,22 @@ class HASTermination(TensorDictModuleBase):
             if self.mode == "always":
                 beta = torch.ones_like(is_decision, dtype=prev.dtype)
             elif self.mode == "adaptive":
-                obs = tensordict.get(k.observation)
-                beta = switch_probability(
-                    self.q_value(obs, estimate), self.q_value(obs, prev), self.temperature
-                )
-                if exploration_type() not in _EVAL_TYPES and self.eta > 0:
-                    beta = (beta + self.incentive()).clamp(0.0, 1.0)
+                if not (is_decision & ~is_init).any():
+                    # no row decides by beta: skip the twin-critic passes (2 steps in 3 with k = 3)
+                    beta = torch.zeros_like(is_decision, dtype=prev.dtype)
+                else:
+                    obs = tensordict.get(k.observation)
+                    beta = switch_probability(
+                        self.q_value(obs, estimate), self.q_value(obs, prev), self.temperature
+                    )
+                    if exploration_type() not in _EVAL_TYPES and self.eta > 0:
+                        beta = (beta + self.incentive()).clamp(0.0, 1.0)
             else:
                 beta = self.termination_network(tensordict.get(k.observation), prev)
-            switch = is_init | (is_decision & (torch.rand_like(beta) < beta))
+            # the probability this step switched with: 1 at an episode's start, beta at
+            # a decision, 0 in between
+            beta = torch.where(is_init, 1.0, torch.where(is_decision, beta, 0.0))
+            switch = torch.rand_like(beta) < beta
         tensordict.set(k.option, torch.where(switch, estimate, prev))
         tensordict.set(k.switch, switch)
         tensordict.set(k.beta, beta)
