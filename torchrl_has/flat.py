@@ -20,6 +20,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from torchrl_has import _keys
 from torchrl_has.agent import OptimizersMixin, optimizer_step
+from torchrl_has.data.transitions import DEFAULT_EXCLUDE
 from torchrl_has.modules import ObservationNorm, make_critic
 from torchrl_has.modules._nets import NormalHead
 
@@ -95,7 +96,7 @@ class FlatSACAgent(OptimizersMixin, nn.Module):
         """Flat SAC has no schedule; kept for the loop's agent interface."""
 
     def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
-        return {"sac": batch.exclude("loc", "scale").reshape(-1)}
+        return {"sac": batch.exclude(*DEFAULT_EXCLUDE).reshape(-1)}
 
     def learners(self) -> dict[str, str]:
         """Learner name -> the buffer it samples from."""

@@ -26,8 +26,10 @@ from tensordict import TensorDictBase
 from torchrl_has import _keys
 from torchrl_has.modules._nets import check_positive_int
 
-# Distribution parameters the acting policy leaves in the tensordict: not data.
-DEFAULT_EXCLUDE = ("loc", "scale", "logits")
+# What the acting policy leaves in the tensordict that is not data: distribution
+# parameters, and the standardised observation (recomputed with current statistics at
+# every update, so storing it would only cost memory).
+DEFAULT_EXCLUDE = ("loc", "scale", "logits", _keys.OBSERVATION_NORM)
 
 
 class TransitionBuilder:

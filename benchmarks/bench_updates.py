@@ -1,0 +1,185 @@
+"""Update speed: each HAS learner, one full HAS update step, TorchRL's stock SACLoss update
+and a plain-PyTorch SAC update of the same shapes, against the arithmetic bound.
+
+    python benchmarks/bench_updates.py [--batch 256] [--n 50]
+
+Shapes: obs 28, action 4, option 6, two hidden layers of 256 (FetchPush). FLOPs per update
+are counted from the layer shapes (backward ~ 2x forward); the bound is FLOPs / (matmul GFLOP/s measured
+in the same run), and "of bound" is the share of the measured time it accounts for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, rate, table  # noqa: E402
+
+import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+from torch import nn  # noqa: E402
+
+OBS, STATE, ACT, OPT, HID = 28, 25, 4, 6, 256
+
+
+def matmul_gflops(size: int = 256, n: int = 200) -> float:
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    return 2 * size**3 * rate(lambda: a @ b, n) / 1e9
+
+
+def mlp_flops(inputs: int, outputs: int, batch: int) -> float:
+    """Forward matmul FLOPs of a two-hidden-layer MLP on a batch."""
+    return 2 * batch * (inputs * HID + HID * HID + HID * outputs)
+
+
+def sac_like_flops(obs: int, act: int, extra: int, batch: int, extra_critic_passes: int = 0) -> float:
+    """FLOPs of one SAC update, counted from the layer shapes: forward = actor on s and s',
+    twin critics on (s', a'), (s, a) and (s, a~) (+ extra passes), backward ~ 2x forward."""
+    actor = mlp_flops(obs + extra, 2 * act, batch)
+    critic = mlp_flops(obs + extra + act, 1, batch)
+    return 3 * (2 * actor + (6 + extra_critic_passes) * critic)
+
+
+FLOPS = {
+    "TorchRL SACLoss (stock, via FlatSACAgent)": lambda b: sac_like_flops(OBS, ACT, 0, b),
+    "plain-PyTorch SAC": lambda b: sac_like_flops(OBS, ACT, 0, b),
+    "HAS low level (SAC on r_in)": lambda b: sac_like_flops(OBS, ACT, OPT, b)
+    + mlp_flops(STATE, OPT, b),  # the intrinsic reward's discriminator pass
+    # Eq. 6 evaluates the target critics at o_t as well as at o+
+    "HAS high level (SAC, Eq. 6)": lambda b: sac_like_flops(OBS, OPT, 0, b, extra_critic_passes=2),
+    "HAS discriminator": lambda b: 3 * mlp_flops(STATE, OPT, b),
+}
+FLOPS["HAS full step (one of each)"] = lambda b: sum(
+    FLOPS[k](b) for k in ("HAS low level (SAC on r_in)", "HAS high level (SAC, Eq. 6)", "HAS discriminator"))
+
+
+def low_batch(b: int) -> TensorDict:
+    return TensorDict({
+        "observation": torch.randn(b, OBS), "state": torch.randn(b, STATE),
+        "option": torch.rand(b, OPT) * 2 - 1, "action": torch.rand(b, ACT) * 2 - 1,
+        "next": {"observation": torch.randn(b, OBS), "state": torch.randn(b, STATE),
+                 "option": torch.rand(b, OPT) * 2 - 1,
+                 "option_end": torch.zeros(b, 1, dtype=torch.bool),
+                 "done": torch.zeros(b, 1, dtype=torch.bool),
+                 "terminated": torch.zeros(b, 1, dtype=torch.bool),
+                 "reward": -0.1 * torch.ones(b, 1)},
+    }, [b])
+
+
+def high_batch(b: int) -> TensorDict:
+    td = low_batch(b)
+    td["prev_option"] = torch.rand(b, OPT) * 2 - 1
+    td["is_init"] = torch.zeros(b, 1, dtype=torch.bool)
+    return td
+
+
+def stock_sac(b: int):
+    from torchrl.data import Bounded
+    from torchrl.objectives import SoftUpdate
+
+    from torchrl_has.flat import FlatSACAgent, SACConfig
+
+    agent = FlatSACAgent(SACConfig(hidden=(HID, HID)), OBS, Bounded(-1.0, 1.0, shape=(ACT,)))
+    batch = low_batch(b)
+    return lambda: agent.update("sac", batch.clone())
+
+
+class _PlainSAC:
+    """SAC in plain PyTorch (twin critics, tanh-Gaussian actor, auto alpha), same shapes."""
+
+    def __init__(self, b: int):
+        def net(i, o):
+            return nn.Sequential(nn.Linear(i, HID), nn.ReLU(), nn.Linear(HID, HID), nn.ReLU(), nn.Linear(HID, o))
+
+        self.actor = net(OBS, 2 * ACT)
+        self.q = nn.ModuleList([net(OBS + ACT, 1) for _ in range(2)])
+        self.q_target = nn.ModuleList([net(OBS + ACT, 1) for _ in range(2)])
+        self.q_target.load_state_dict(self.q.state_dict())
+        self.log_alpha = torch.zeros((), requires_grad=True)
+        self.opt = torch.optim.Adam([*self.actor.parameters(), *self.q.parameters(), self.log_alpha], lr=3e-4)
+        self.s, self.a = torch.randn(b, OBS), torch.rand(b, ACT) * 2 - 1
+        self.r, self.s2 = -0.1 * torch.ones(b, 1), torch.randn(b, OBS)
+
+    def sample(self, s):
+        mu, log_std = self.actor(s).chunk(2, -1)
+        std = log_std.clamp(-5, 2).exp()
+        u = mu + std * torch.randn_like(mu)
+        a = torch.tanh(u)
+        logp = (-0.5 * ((u - mu) / std) ** 2 - std.log() - 0.9189).sum(-1, keepdim=True)
+        return a, logp - torch.log(1 - a.pow(2) + 1e-6).sum(-1, keepdim=True)
+
+    def __call__(self):
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            a2, logp2 = self.sample(self.s2)
+            x2 = torch.cat([self.s2, a2], -1)
+            y = self.r + 0.99 * (torch.min(*[q(x2) for q in self.q_target]) - alpha * logp2)
+        x = torch.cat([self.s, self.a], -1)
+        q_loss = sum(((q(x) - y) ** 2).mean() for q in self.q)
+        a, logp = self.sample(self.s)
+        xa = torch.cat([self.s, a], -1)
+        for p in self.q.parameters():
+            p.requires_grad_(False)
+        pi_loss = (alpha * logp - torch.min(*[q(xa) for q in self.q])).mean()
+        for p in self.q.parameters():
+            p.requires_grad_(True)
+        alpha_loss = -(self.log_alpha * (logp.detach() - ACT)).mean()
+        self.opt.zero_grad()
+        (q_loss + pi_loss + alpha_loss).backward()
+        self.opt.step()
+        with torch.no_grad():
+            for p, pt in zip(self.q.parameters(), self.q_target.parameters()):
+                pt.lerp_(p, 0.005)
+
+
+def has_learners(b: int):
+    from torchrl.data import Bounded
+
+    from torchrl_has.agent import HASAgent, HASConfig
+
+    agent = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
+    low, high = low_batch(b), high_batch(b)
+    fns = {
+        "HAS low level (SAC on r_in)": lambda: agent.update_low(low.clone()),
+        "HAS high level (SAC, Eq. 6)": lambda: agent.update_high(high.clone()),
+        "HAS discriminator": lambda: agent.update_discriminator(low.clone()),
+    }
+
+    learners = list(fns.values())
+
+    def full():
+        for fn in learners:
+            fn()
+
+    fns["HAS full step (one of each)"] = full
+    return fns
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--n", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    gflops = matmul_gflops()
+    cases = {"TorchRL SACLoss (stock, via FlatSACAgent)": stock_sac(args.batch),
+             "plain-PyTorch SAC": _PlainSAC(args.batch)}
+    cases.update(has_learners(args.batch))
+    stock = None
+    rows = []
+    for name, fn in cases.items():
+        ups = rate(fn, args.n)
+        f = FLOPS[name](args.batch)
+        bound_s = f / (gflops * 1e9)
+        stock = stock or ups
+        rows.append([name, ups, 1000 / ups, f / 1e9, f"{100 * bound_s * ups:.0f}%", ups / stock])
+    print(f"batch {args.batch}, hidden {HID}x2, {machine()}; 256x256 matmul: {gflops:.0f} GFLOP/s\n")
+    print(table(["update", "updates/s", "ms/update", "GFLOP/update", "of bound", "vs stock"], rows))
+
+
+if __name__ == "__main__":
+    main()
