@@ -102,7 +102,7 @@ class TrainConfig:
 
     def validate(self) -> None:
         """Raises a ValueError saying which setting to change, before any work starts."""
-        from torchrl_has.envs import TASKS, _canonical_task
+        from torchrl_has.envs import _canonical_task
 
         _canonical_task(self.task)  # raises with the list of tasks
         if self.algorithm not in ALGORITHMS:
@@ -136,7 +136,6 @@ class TrainConfig:
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
         self.agent.validate()
-        assert self.task in TASKS or _canonical_task(self.task) in TASKS
 
     @property
     def collector_frames_per_batch(self) -> int:
