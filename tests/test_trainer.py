@@ -189,3 +189,28 @@ def test_resume_refuses_a_missing_checkpoint(tmp_path):
 def test_train_config_defaults_are_valid():
     TrainConfig().validate()
     HASConfig().validate()
+
+
+def test_a_fetch_run_resumes_with_fresh_episodes(tmp_path):
+    cfg = recipe_config(*TINY, "env.task=FetchReach", "env.num_envs=1", "collector.frames_per_batch=25",
+                        "collector.total_frames=150", "collector.warmup_frames=50")
+
+    def interrupt(frames, metrics):
+        if frames == 75:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    trainer = Trainer(cfg, tmp_path, on_batch=interrupt)
+    with pytest.raises(TrainingStopped):
+        trainer.run()
+    trainer.close()
+    resumed = Trainer.resume(tmp_path)
+    try:
+        result = resumed.run()
+        n_low = len(resumed.buffers["low"])
+    finally:
+        resumed.close()
+    assert result["final"]["frames"] == 150
+    # MuJoCo's state is not in the checkpoint: the resumed run starts new episodes, so the
+    # step kept at the stop (waiting for its successor) is dropped rather than joined to a
+    # state of another episode: 74 low-level transitions before the stop, 74 after.
+    assert n_low == 2 * (75 - 1)

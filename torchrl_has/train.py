@@ -450,9 +450,13 @@ class Trainer:
         for name, rb in self.buffers.items():
             rb.load_state_dict(state["buffers"][name])
         self.collector.load_state_dict(state["collector"], strict=False)
-        # The collector restarts trajectories on load; continue the saved one instead.
-        self.collector._carrier.update(state["carrier"])
-        _load_env_state(self.env, state["env"])
+        if state["env"] is not None:
+            # The env's internal state is restorable (the toy): continue the saved
+            # trajectories instead of the fresh ones the collector starts on load.
+            _load_env_state(self.env, state["env"])
+            self.collector._carrier.update(state["carrier"])
+        # Otherwise (Fetch: MuJoCo state not saved) the episodes in flight restart; the
+        # new trajectory ids make the TransitionBuilder drop the steps it kept.
         _load_env_state(self.eval_env, state["eval_env"])
         self.frames = state["frames"]
         self.iteration = state["iteration"]
