@@ -57,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
                                       overlay=not args.no_overlay)
     seconds = time.perf_counter() - start
     out = args.out or args.run_dir / "figures" / "eval_video.mp4"
+    if args.out is not None and (args.out.is_dir() or not args.out.suffix):
+        out = args.out / "eval_video.mp4"  # --out names a folder
     written = [write_video(frames, out, fps=args.fps)]
     if not args.no_log:
         summary = args.run_dir / "summary.json"

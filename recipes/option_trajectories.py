@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
                                source=args.source, seed=args.seed, plane=args.plane,
                                chunk=args.chunk)
     out = args.out or args.run_dir / "figures" / "option_trajectories.png"
+    if args.out is not None and (args.out.is_dir() or not args.out.suffix):
+        out = args.out / "option_trajectories.png"  # --out names a folder
     plot_option_trajectories(traj, out, color_mode=args.color)
     np.savez_compressed(out.with_suffix(".npz"), options=traj.options, positions=traj.positions,
                         paths=traj.paths, goal=traj.goal)

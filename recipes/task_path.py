@@ -68,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     goal = [float(v) for v in args.goal.split(",")] if args.goal else None
     p = task_path(cfg, agent, seed=args.seed, plane=args.plane, goal=goal)
     out = args.out or args.run_dir / "figures" / f"task_path_s{args.seed}.png"
+    if args.out is not None and (args.out.is_dir() or not args.out.suffix):
+        out = args.out / f"task_path_s{args.seed}.png"  # --out names a folder
     plot_task_path(p, out, color_mode=args.color)
     table = write_steps(p, out.with_suffix(".csv"))
     print(f"{cfg.task}, seed {args.seed}: {len(p.options)} steps, "
