@@ -38,7 +38,9 @@ def main(cfg: DictConfig) -> dict | None:
     train_cfg = make_train_config(cfg)
     run_dir = Path(cfg.resume) if cfg.resume else Path(HydraConfig.get().runtime.output_dir)
     loggers = Loggers(cfg, run_dir)
-    bar = tqdm(total=train_cfg.total_frames, unit="frames", dynamic_ncols=True)
+    # a log file (not a terminal) gets a line every 30 s rather than every batch
+    bar = tqdm(total=train_cfg.total_frames, unit="frames", dynamic_ncols=True,
+               mininterval=0.5 if sys.stderr.isatty() else 30.0)
 
     def on_batch(frames: int, latest: dict[str, float]) -> None:
         bar.update(frames - bar.n)
