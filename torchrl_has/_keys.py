@@ -33,3 +33,15 @@ OPTION_LENGTH = "option_length"  # length of the current uninterrupted option ru
 INTRINSIC_REWARD = "intrinsic_reward"  # Eq. 3
 OPTION_END = "option_end"  # low level: no bootstrap past this step (option over)
 SEGMENT_LENGTH = "segment_length"  # high level: env steps in the decision segment
+
+
+def rename(tensor_keys, owner: str, **kwargs) -> None:
+    """``set_keys`` of the HAS modules: renames fields of an ``_AcceptedKeys`` instance.
+
+    Raises a ValueError naming the valid names when one is unknown.
+    """
+    valid = list(vars(type(tensor_keys)()))
+    for name, key in kwargs.items():
+        if name not in valid:
+            raise ValueError(f"{name} is not a key of {owner}; valid names: {valid}")
+        setattr(tensor_keys, name, key)

@@ -118,13 +118,7 @@ class OptionDiscriminator(TensorDictModuleBase):
 
     def set_keys(self, **kwargs: NestedKey) -> OptionDiscriminator:
         """Renames tensordict keys, e.g. ``set_keys(next_state=("next", "obs"))``."""
-        for name, key in kwargs.items():
-            if not hasattr(self.tensor_keys, name):
-                raise ValueError(
-                    f"{name} is not a key of OptionDiscriminator; valid names: "
-                    f"{list(vars(self._AcceptedKeys()))}"
-                )
-            setattr(self.tensor_keys, name, key)
+        _keys.rename(self.tensor_keys, "OptionDiscriminator", **kwargs)
         self._set_io_keys()
         return self
 

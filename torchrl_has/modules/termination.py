@@ -200,13 +200,7 @@ class HASTermination(TensorDictModuleBase):
 
     def set_keys(self, **kwargs: NestedKey) -> HASTermination:
         """Renames tensordict keys, e.g. ``set_keys(option="my_option")``."""
-        for name, key in kwargs.items():
-            if not hasattr(self.tensor_keys, name):
-                raise ValueError(
-                    f"{name} is not a key of HASTermination; valid names: "
-                    f"{list(vars(self._AcceptedKeys()))}"
-                )
-            setattr(self.tensor_keys, name, key)
+        _keys.rename(self.tensor_keys, "HASTermination", **kwargs)
         self._set_io_keys()
         return self
 

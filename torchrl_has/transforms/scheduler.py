@@ -87,13 +87,7 @@ class OptionScheduler(Transform):
 
     def set_keys(self, **kwargs: NestedKey) -> OptionScheduler:
         """Renames tensordict keys, e.g. ``set_keys(option="my_option")``."""
-        for name, key in kwargs.items():
-            if not hasattr(self.tensor_keys, name):
-                raise ValueError(
-                    f"{name} is not a key of OptionScheduler; "
-                    f"valid names: {list(vars(self._AcceptedKeys()))}"
-                )
-            setattr(self.tensor_keys, name, key)
+        _keys.rename(self.tensor_keys, "OptionScheduler", **kwargs)
         self.out_keys = self._state_keys()
         return self
 
