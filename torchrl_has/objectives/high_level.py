@@ -27,6 +27,16 @@ from torchrl_has import _keys
 from torchrl_has.modules.termination import call_heads, switch_probability
 
 
+def bootstrap_target(loss, tensordict: TensorDictBase) -> torch.Tensor:
+    """TD(0) target of ``loss`` with its own ``next_state_value`` as V(s'), without gradient."""
+    tensordict = tensordict.clone(False)
+    with torch.no_grad():
+        tensordict.set(
+            ("next", loss.value_estimator.tensor_keys.value), loss.next_state_value(tensordict)
+        )
+        return loss.value_estimator.value_estimate(tensordict).squeeze(-1)
+
+
 class HighLevelSACLoss(SACLoss):
     """SAC for the option policy pi_O and the high-level critic Q(s, o), Eq. 6 target.
 
@@ -103,13 +113,7 @@ class HighLevelSACLoss(SACLoss):
 
     def _compute_target_v2(self, tensordict: TensorDictBase) -> torch.Tensor:
         """y = R_t + gamma_H (1 - terminated) V(s_{t+k})  (Eqs. 2 and 6)."""
-        tensordict = tensordict.clone(False)
-        with torch.no_grad():
-            tensordict.set(
-                ("next", self.value_estimator.tensor_keys.value),
-                self.next_state_value(tensordict),
-            )
-            return self.value_estimator.value_estimate(tensordict).squeeze(-1)
+        return bootstrap_target(self, tensordict)
 
 
 class DiscreteHighLevelSACLoss(DiscreteSACLoss):
@@ -159,10 +163,5 @@ class DiscreteHighLevelSACLoss(DiscreteSACLoss):
             return (1 - beta) * q_prev + beta * v_new
 
     def _compute_target(self, tensordict: TensorDictBase) -> torch.Tensor:
-        tensordict = tensordict.clone(False)
-        with torch.no_grad():
-            tensordict.set(
-                ("next", self.value_estimator.tensor_keys.value),
-                self.next_state_value(tensordict),
-            )
-            return self.value_estimator.value_estimate(tensordict).squeeze(-1)
+        """y = R_t + gamma_H (1 - terminated) V(s')  with the HAS-CO V(s') above."""
+        return bootstrap_target(self, tensordict)
