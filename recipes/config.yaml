@@ -6,6 +6,7 @@
 defaults:
   - _self_
   - variant: has            # has | has_incentive | has_dynamic | hidio | has_static | has_co | sac | sacr
+                            # beyond the paper: has_her | sac_her (hindsight relabelling)
 
 seed: 0
 algorithm: has              # has | sac (set by the variant)
@@ -53,6 +54,13 @@ scheduler:
 discriminator:
   input: state              # state | state_action | state_difference
   learn_std: true
+
+her:                        # hindsight goal relabelling; off for the paper's variants
+  enabled: false            # flat SAC's buffer, or HAS's high level (the env-reward level)
+  ratio: null               # share of each sampled batch relabelled (null: 0.8) ...
+  relabels_per_transition: null  # ... or n relabels per transition, a share n / (n + 1)
+  strategy: future          # future | final | episode | random
+  low_level: false          # HAS: also relabel the goal in the low level's input
 
 checkpoint:
   interval: 50              # collector iterations between checkpoints (0: only at the end / on stop)

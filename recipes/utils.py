@@ -9,7 +9,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_has.agent import HASConfig
-from torchrl_has.train import TrainConfig
+from torchrl_has.train import HERConfig, TrainConfig
 
 
 def make_train_config(cfg: DictConfig) -> TrainConfig:
@@ -53,6 +53,13 @@ def make_train_config(cfg: DictConfig) -> TrainConfig:
         eval_envs=cfg.eval.envs,
         checkpoint_interval=cfg.checkpoint.interval,
         agent=agent,
+        her=HERConfig(
+            enabled=cfg.her.enabled,
+            ratio=cfg.her.ratio,
+            relabels_per_transition=cfg.her.relabels_per_transition,
+            strategy=cfg.her.strategy,
+            low_level=cfg.her.low_level,
+        ),
     )
     train_cfg.validate()
     return train_cfg

@@ -91,6 +91,16 @@ def test_variant_settings_reach_the_config():
     sacr = recipe_config("variant=sacr")
     assert (sacr.algorithm, sacr.action_repeat) == ("sac", 3)
     assert recipe_config("scheduler.option_dim=2", "scheduler.k=5").agent.option_dim == 2
+    assert recipe_config("variant=has_her").her.enabled
+    sac_her = recipe_config("variant=sac_her")
+    assert sac_her.algorithm == "sac" and sac_her.her.enabled
+    assert recipe_config("her.relabels_per_transition=4").her.share == 0.8
+
+
+@pytest.mark.parametrize("variant", ["has", "has_incentive", "has_dynamic", "hidio", "has_static",
+                                     "has_co", "sac", "sacr"])
+def test_the_paper_variants_do_not_relabel(variant):
+    assert not recipe_config(f"variant={variant}").her.enabled
 
 
 def _metrics_without_time(log):
@@ -113,7 +123,7 @@ def test_two_seeded_runs_give_identical_metrics():
     assert _metrics_without_time(other) != logs[0]
 
 
-@pytest.mark.parametrize("variant", ["has", "sac"])
+@pytest.mark.parametrize("variant", ["has", "sac", "has_her", "sac_her"])
 def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
     cfg = dataclasses.replace(recipe_config(f"variant={variant}", *TINY, "collector.total_frames=144"))
     full = []
@@ -214,3 +224,29 @@ def test_a_fetch_run_resumes_with_fresh_episodes(tmp_path):
     # step kept at the stop (waiting for its successor) is dropped rather than joined to a
     # state of another episode: 74 low-level transitions before the stop, 74 after.
     assert n_low == 2 * (75 - 1)
+
+
+def test_a_fetch_her_run_drops_the_held_rows_of_the_restarted_episodes(tmp_path):
+    cfg = recipe_config(*TINY, "variant=sac_her", "env.task=FetchReach", "env.num_envs=1",
+                        "collector.frames_per_batch=25", "collector.total_frames=150",
+                        "collector.warmup_frames=50")
+
+    def interrupt(frames, metrics):
+        if frames == 75:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    trainer = Trainer(cfg, tmp_path, on_batch=interrupt)
+    with pytest.raises(TrainingStopped):
+        trainer.run()
+    trainer.close()
+    assert trainer.buffers["sac"].pending == 25  # the second episode, held until its end
+    resumed = Trainer.resume(tmp_path)
+    assert resumed.buffers["sac"].pending == 0  # that episode restarted: its rows go
+    try:
+        resumed.run()
+        rb = resumed.buffers["sac"]
+    finally:
+        resumed.close()
+    # the first episode (steps 0-49) and the first after the resume (75-124) are stored
+    # whole; 125-149 wait for their episode's end
+    assert (len(rb), rb.pending) == (100, 25)

@@ -15,8 +15,11 @@ REWARD = "reward"
 DONE = "done"
 TERMINATED = "terminated"
 TRUNCATED = "truncated"
+STEP_COUNT = "step_count"  # StepCounter: env steps taken in the episode before this one
 IS_INIT = "is_init"  # InitTracker: first step of an episode
 IS_SUCCESS = "is_success"
+ACHIEVED_GOAL = "achieved_goal"
+DESIRED_GOAL = "desired_goal"
 
 OPTION = "option"  # o: the activated option, the one the intra-option policy acts on
 OPTION_ESTIMATE = "option_estimate"  # o+: sampled from the option policy at this step
@@ -33,6 +36,10 @@ OPTION_LENGTH = "option_length"  # length of the current uninterrupted option ru
 INTRINSIC_REWARD = "intrinsic_reward"  # Eq. 3
 OPTION_END = "option_end"  # low level: no bootstrap past this step (option over)
 SEGMENT_LENGTH = "segment_length"  # high level: env steps in the decision segment
+# high level, for hindsight relabelling: the achieved goals after each of the segment's
+# steps, [k, goal_dim], padded past segment_length with the last one
+SEGMENT_ACHIEVED_GOAL = "segment_achieved_goal"
+TRAJ_IDS = ("collector", "traj_ids")  # the collector's trajectory id of each step
 
 
 def rename(tensor_keys, owner: str, **kwargs) -> None:

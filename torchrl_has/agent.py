@@ -135,6 +135,8 @@ class HASAgent(OptimizersMixin, nn.Module):
         obs_dim: size of ``"observation"`` (what the agent sees).
         state_dim: size of ``"state"`` (what the discriminator reads).
         action_spec: the env's action spec (a ``Bounded`` box).
+        segment_goals: the high-level transitions carry their segment's achieved goals,
+            for hindsight relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`).
 
     Example:
         >>> from torchrl.data import Bounded
@@ -144,7 +146,15 @@ class HASAgent(OptimizersMixin, nn.Module):
         ['ObservationNorm', 'ProbabilisticActor', 'HASTermination', 'ProbabilisticActor']
     """
 
-    def __init__(self, config: HASConfig, obs_dim: int, state_dim: int, action_spec: Bounded):
+    def __init__(
+        self,
+        config: HASConfig,
+        obs_dim: int,
+        state_dim: int,
+        action_spec: Bounded,
+        *,
+        segment_goals: bool = False,
+    ):
         super().__init__()
         config.validate()
         self.config = config
@@ -216,7 +226,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         # SACLoss registers its target-entropy buffer on first use; make it exist now so a
         # fresh agent loads a trained agent's state_dict.
         _ = self.high_loss.target_entropy, self.low_loss.target_entropy
-        self.builder = TransitionBuilder(config.k)
+        self.builder = TransitionBuilder(config.k, segment_goals=segment_goals)
         self.policy = TensorDictSequential(
             self.obs_norm, self.option_policy, self.termination, self.intra_policy
         )

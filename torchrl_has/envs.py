@@ -49,6 +49,7 @@ from torchrl.envs import (
 __all__ = [
     "FETCH_TASKS",
     "TASKS",
+    "GoalReward",
     "PointMassEnv",
     "goal_reward",
     "goal_threshold",
@@ -139,6 +140,65 @@ def goal_reward(
     # -1 scaled in float32, as RewardScaling does in the env, so values match bit for bit.
     scale = torch.tensor(reward_scale, dtype=torch.float32, device=distance.device)
     return torch.where(distance > threshold, -scale, torch.zeros((), device=distance.device))
+
+
+class GoalReward:
+    """The env's own reward as a function of goals, for hindsight relabelling.
+
+    For the Fetch tasks it calls the gymnasium-robotics env's ``compute_reward`` (in
+    float64, as the env does) and scales it as :func:`make_env`'s ``RewardScaling`` does;
+    for the toy it is :func:`goal_reward` with the toy's radius. On stored data with the
+    stored goal it reproduces the env's rewards bit for bit (``tests/test_her.py``).
+
+    Args:
+        task: a name from :data:`TASKS` (or a Fetch id such as ``"FetchPush-v4"``).
+        reward_scale: the ``reward_scale`` the env was built with.
+        threshold: the toy's goal radius when it is not the default.
+
+    Attributes:
+        terminates_on_success: whether reaching the goal ends the episode (the toy: yes;
+            Fetch: no, its episodes are only truncated), so that relabelled transitions
+            can recompute their termination too.
+
+    Example:
+        >>> reward = GoalReward("PointMass")
+        >>> reward(torch.tensor([[0.4, 0.4], [0.0, 0.0]]), torch.tensor([0.4, 0.4])).squeeze(-1)
+        tensor([ 0.0000, -0.1000])
+    """
+
+    def __init__(self, task: str, reward_scale: float = 0.1, *, threshold: float | None = None):
+        self.task = _canonical_task(task)
+        self.reward_scale = float(reward_scale)
+        self.threshold = threshold
+        self.terminates_on_success = self.task == "PointMass"
+        self._fetch = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_fetch": None}  # the gymnasium env is rebuilt on use
+
+    def _compute_reward(self):
+        if self._fetch is None:
+            import gymnasium
+            import gymnasium_robotics
+
+            gymnasium.register_envs(gymnasium_robotics)
+            self._fetch = gymnasium.make(f"{self.task}-{_FETCH_VERSION}").unwrapped
+        return self._fetch.compute_reward
+
+    def __call__(self, achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> torch.Tensor:
+        """``[..., 1]`` float32 rewards of reaching ``achieved_goal`` when ``desired_goal`` is asked."""
+        if self.task == "PointMass":
+            return goal_reward(achieved_goal, desired_goal, self.task, self.reward_scale,
+                               threshold=self.threshold)
+        achieved_goal, desired_goal = torch.broadcast_tensors(achieved_goal, desired_goal)
+        raw = self._compute_reward()(
+            achieved_goal.detach().cpu().double().numpy(),
+            desired_goal.detach().cpu().double().numpy(),
+            None,
+        )
+        raw = torch.as_tensor(raw, dtype=torch.float32).reshape(*achieved_goal.shape[:-1], 1)
+        # RewardScaling(loc=0, scale) in float32, as in the env stack
+        return (raw * torch.tensor(self.reward_scale, dtype=torch.float32) + 0.0).to(achieved_goal.device)
 
 
 class PointMassEnv(EnvBase):

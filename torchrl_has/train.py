@@ -39,8 +39,8 @@ from torchrl.envs import FrameSkipTransform
 
 from torchrl_has import _keys
 from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
-from torchrl_has.data import option_run_lengths, switch_rate
-from torchrl_has.envs import PointMassEnv, make_env
+from torchrl_has.data import GoalRelabelBuffer, her_ratio, option_run_lengths, switch_rate
+from torchrl_has.envs import GoalReward, PointMassEnv, make_env
 from torchrl_has.evaluation import evaluate
 from torchrl_has.flat import FlatSACAgent, SACConfig
 from torchrl_has.modules._nets import check_positive_int
@@ -52,6 +52,44 @@ ALGORITHMS = ("has", "sac")
 FETCH_EPISODE_STEPS = 50
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_VERSION = 1
+
+
+HER_STRATEGIES = ("future", "final", "episode", "random")
+
+
+@dataclass
+class HERConfig:
+    """Hindsight goal relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`).
+
+    Off by default: the paper's variants do not relabel.
+
+    Attributes:
+        enabled: relabel the flat SAC buffer, or HAS's high-level buffer (the level that
+            sees the env reward).
+        ratio: share of each sampled batch that is relabelled (default 0.8).
+        relabels_per_transition: n relabelled samples per original one, i.e. a ratio of
+            n / (n + 1) (the HER paper's k; set this or ``ratio``).
+        strategy: where goals come from: ``"future"`` (a later step of the same episode),
+            ``"final"``, ``"episode"`` or ``"random"`` (TorchRL's strategies).
+        low_level: HAS only: also relabel the goal in the low level's input. Its reward is
+            intrinsic and goal-free, so this only changes which goals pi_o and its critic
+            are trained on; off by default (see ``docs/DESIGN.md``).
+    """
+
+    enabled: bool = False
+    ratio: float | None = None
+    relabels_per_transition: int | None = None
+    strategy: str = "future"
+    low_level: bool = False
+
+    @property
+    def share(self) -> float:
+        return her_ratio(self.ratio, self.relabels_per_transition)
+
+    def validate(self) -> None:
+        _ = self.share  # raises on a bad or doubly given ratio
+        if self.strategy not in HER_STRATEGIES:
+            raise ValueError(f"her.strategy must be one of {HER_STRATEGIES}, got {self.strategy!r}")
 
 
 @dataclass
@@ -79,6 +117,7 @@ class TrainConfig:
             and when stopped).
         agent: the :class:`HASConfig` (flat SAC takes ``hidden``, ``lr``, ``gamma_low``,
             ``tau`` and ``alpha_init`` from it).
+        her: hindsight goal relabelling (:class:`HERConfig`; off by default).
     """
 
     task: str = "FetchReach"
@@ -99,6 +138,7 @@ class TrainConfig:
     eval_envs: int = 1
     checkpoint_interval: int = 50
     agent: HASConfig = field(default_factory=HASConfig)
+    her: HERConfig = field(default_factory=HERConfig)
 
     def validate(self) -> None:
         """Raises a ValueError saying which setting to change, before any work starts."""
@@ -136,6 +176,14 @@ class TrainConfig:
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
         self.agent.validate()
+        self.her.validate()
+        if self.her.enabled and self.action_repeat > 1:
+            raise ValueError(
+                "her.enabled with action_repeat > 1: FrameSkipTransform keeps only the last "
+                "of the repeated steps, so a relabelled reward could not be recomputed exactly"
+            )
+        if self.her.low_level and not (self.her.enabled and self.algorithm == "has"):
+            raise ValueError("her.low_level relabels HAS's low level: it needs her.enabled and algorithm='has'")
 
     @property
     def collector_frames_per_batch(self) -> int:
@@ -186,15 +234,31 @@ def make_agent(env, config: HASConfig | TrainConfig):
     spec = env.observation_spec
     obs_dim = spec[_keys.OBSERVATION].shape[-1]
     action_spec = env.full_action_spec[_keys.ACTION]
+    segment_goals = False
     if isinstance(config, TrainConfig):
         if config.algorithm == "sac":
             a = config.agent
             sac = SACConfig(hidden=tuple(a.hidden), gamma=a.gamma_low, tau=a.tau, lr=a.lr,
                             alpha_init=a.alpha_init)
             return FlatSACAgent(sac, obs_dim, action_spec)
+        segment_goals = config.her.enabled
         config = config.agent
     return HASAgent(config, obs_dim=obs_dim, state_dim=spec[_keys.STATE].shape[-1],
-                    action_spec=action_spec)
+                    action_spec=action_spec, segment_goals=segment_goals)
+
+
+def make_buffer(cfg: TrainConfig, name: str) -> TensorDictReplayBuffer:
+    """The replay buffer of learner stream ``name`` (``"sac"``, ``"low"`` or ``"high"``)."""
+    capacity = {"low": cfg.buffer_size, "sac": cfg.buffer_size,
+                "high": max(cfg.buffer_size // cfg.agent.k, cfg.batch_size)}[name]
+    storage = LazyTensorStorage(capacity)
+    her = cfg.her
+    if her.enabled and (name in ("sac", "high") or (name == "low" and her.low_level)):
+        return GoalRelabelBuffer(
+            GoalReward(cfg.task), her_ratio=her.share, strategy=her.strategy,
+            segment=name == "high", storage=storage, batch_size=cfg.batch_size,
+        )
+    return TensorDictReplayBuffer(storage=storage, batch_size=cfg.batch_size)
 
 
 class _Credit:
@@ -272,12 +336,8 @@ class Trainer:
             self.env, self.agent.policy,
             frames_per_batch=cfg.collector_frames_per_batch, total_frames=-1,
         )
-        capacity = {"low": cfg.buffer_size, "sac": cfg.buffer_size,
-                    "high": max(cfg.buffer_size // cfg.agent.k, cfg.batch_size)}
         self.buffers = {
-            name: TensorDictReplayBuffer(storage=LazyTensorStorage(capacity[name]),
-                                         batch_size=cfg.batch_size)
-            for name in set(self.agent.learners().values())
+            name: make_buffer(cfg, name) for name in sorted(set(self.agent.learners().values()))
         }
         per_frame = {"low": cfg.low_updates_per_frame, "sac": cfg.low_updates_per_frame,
                      "high": cfg.high_updates_per_frame,
@@ -455,8 +515,15 @@ class Trainer:
             # trajectories instead of the fresh ones the collector starts on load.
             _load_env_state(self.env, state["env"])
             self.collector._carrier.update(state["carrier"])
-        # Otherwise (Fetch: MuJoCo state not saved) the episodes in flight restart; the
-        # new trajectory ids make the TransitionBuilder drop the steps it kept.
+        else:
+            # Otherwise (Fetch: MuJoCo state not saved) the episodes in flight restart; the
+            # new trajectory ids make the TransitionBuilder drop the steps it kept, and
+            # hindsight buffers drop the rows they held for those episodes' ends.
+            for rb in self.buffers.values():
+                if isinstance(rb, GoalRelabelBuffer):
+                    dropped = rb.discard_unfinished()
+                    if dropped:
+                        log.info("resume: dropped %d rows of the restarted episodes", dropped)
         _load_env_state(self.eval_env, state["eval_env"])
         self.frames = state["frames"]
         self.iteration = state["iteration"]
@@ -499,7 +566,8 @@ def config_from_dict(d: dict) -> TrainConfig:
     d = dict(d)
     agent = dict(d.pop("agent"))
     agent["hidden"] = tuple(agent["hidden"])
-    return TrainConfig(**d, agent=HASConfig(**agent))
+    her = HERConfig(**d.pop("her", {}))
+    return TrainConfig(**d, agent=HASConfig(**agent), her=her)
 
 
 def train(cfg: TrainConfig, run_dir: str | Path | None = None, **kwargs) -> dict:

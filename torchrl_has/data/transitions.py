@@ -8,7 +8,9 @@ A collector yields env steps; HAS learns from two streams (``HAS-SPEC.md``, Lear
   or the episode terminated (truncation still bootstraps);
 - high level, one transition per decision step t: the decision row's root (s_t, o-_t, o+_t,
   switch_t, o_t, ...) with the ``"next"`` of the segment's last step (s_{t+k}, done flags)
-  and ``("next", "reward")`` = R_t, the env reward summed over the segment (Eq. 2).
+  and ``("next", "reward")`` = R_t, the env reward summed over the segment (Eq. 2);
+  with ``segment_goals=True`` also ``"segment_achieved_goal"``, the achieved goal after
+  each of the segment's steps, from which hindsight relabelling recomputes R_t exactly.
 
 Both need data past a batch's end: whether step t+1 switches, and a segment may start in
 one batch and end in the next. :class:`TransitionBuilder` keeps the last k steps of each
@@ -38,6 +40,10 @@ class TransitionBuilder:
     Args:
         k: the scheduler's intra-option step (segments are at most k steps long).
         exclude_keys: root keys dropped from the transitions.
+        segment_goals: add ``"segment_achieved_goal"`` (``[k, goal_dim]``: the
+            ``("next", "achieved_goal")`` of each segment step, padded past
+            ``segment_length`` with the last) to the high-level transitions, for
+            :class:`~torchrl_has.data.GoalRelabelBuffer`.
 
     Batches must be consecutive per env (what a ``Collector`` or ``MultiSyncCollector``
     yields): shape ``[T]`` or ``[B, T]`` with time last. Where the collector writes
@@ -51,9 +57,12 @@ class TransitionBuilder:
         >>> #     low_buffer.extend(low); high_buffer.extend(high)
     """
 
-    def __init__(self, k: int, exclude_keys: Sequence[str] = DEFAULT_EXCLUDE) -> None:
+    def __init__(
+        self, k: int, exclude_keys: Sequence[str] = DEFAULT_EXCLUDE, *, segment_goals: bool = False
+    ) -> None:
         self.k = check_positive_int("k", k)
         self.exclude_keys = tuple(exclude_keys)
+        self.segment_goals = bool(segment_goals)
         self._tail: TensorDictBase | None = None
         self._tail_valid: torch.Tensor | None = None
 
@@ -143,6 +152,10 @@ class TransitionBuilder:
         end_next.set(_keys.REWARD, end_next.get(_keys.SEGMENT_REWARD).clone())
         high.set("next", end_next)
         high.set(_keys.SEGMENT_LENGTH, (end_idx - start_idx + 1).unsqueeze(-1))
+        if self.segment_goals:
+            steps = (start_idx[:, None] + torch.arange(self.k)).clamp(max=end_idx[:, None])
+            achieved = stream.get(("next", _keys.ACHIEVED_GOAL))
+            high.set(_keys.SEGMENT_ACHIEVED_GOAL, achieved[env_idx[:, None], steps])
         return high
 
 

@@ -1,0 +1,6 @@
+# @package _global_
+# Beyond the paper: HAS with hindsight relabelling of the high level's goals ("future"
+# strategy, 80% of each batch), segment rewards recomputed exactly.
+variant_name: has_her
+her:
+  enabled: true

@@ -1,0 +1,246 @@
+"""Hindsight goal relabelling (HER) for the flat baselines and both HAS levels.
+
+:class:`GoalRelabelBuffer` is TorchRL's ``HERReplayBuffer`` (its episode bookkeeping and
+its goal sampling strategies, "future" by default) with three things this library's data
+needs on top, each small:
+
+1. **Whole episodes, contiguous.** ``HERReplayBuffer`` finds an episode as the rows
+   between two done flags of a 1-D storage, so an episode's rows must be stored together.
+   A batched collector interleaves envs, and an episode spans batches; ``extend`` therefore
+   holds each trajectory's rows (by the collector's ``("collector", "traj_ids")``) until
+   its episode ends, and then writes it in one piece.
+2. **The goal inside the observation.** The agent sees ``cat(state, desired_goal)``
+   (:func:`~torchrl_has.envs.make_env`); a relabelled goal is written there too, at the
+   root and in ``"next"``, so the actor, the critic and its bootstrap all read it.
+3. **Exact rewards, also over segments.** The reward is recomputed with the env's own
+   :class:`~torchrl_has.envs.GoalReward`. A HAS high-level transition covers a segment
+   of up to k env steps, and its reward R_t is their sum (Eq. 2): it is recomputed over
+   the segment's stored achieved goals (``"segment_achieved_goal"``, see
+   :class:`~torchrl_has.data.TransitionBuilder`), not approximated from the end state.
+   Where reaching the goal ends the episode (the toy), the relabelled transition
+   terminates at the first step that reaches the new goal, and R_t counts the steps up to
+   it.
+
+Goals are achieved goals of *later* steps: with ``achieved_goal_key=("next",
+"achieved_goal")`` TorchRL's "future" strategy draws, for the row of step t, one of
+ag_{t+1} .. ag_T of the same episode, as the HER paper does. Option and segment
+bookkeeping (options, switch, beta, segment length, ...) is never touched.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import HERReplayBuffer, TensorDictReplayBuffer
+
+from torchrl_has import _keys
+from torchrl_has.envs import GoalReward
+
+
+def her_ratio(ratio: float | None = None, relabels_per_transition: int | None = None) -> float:
+    """The share of each sampled batch to relabel, from either of its two usual settings.
+
+    ``relabels_per_transition`` = n is the HER paper's (and Stable-Baselines3's
+    ``n_sampled_goal``): n relabelled samples for every original one, a share n / (n + 1)
+    (n = 4: 0.8). Give one of the two, or neither (0.8).
+    """
+    if ratio is not None and relabels_per_transition is not None:
+        raise ValueError(
+            "give her ratio or relabels_per_transition, not both (n relabels per transition "
+            "is the ratio n / (n + 1))"
+        )
+    if relabels_per_transition is not None:
+        n = relabels_per_transition
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"relabels_per_transition must be an int >= 0, got {n!r}")
+        return n / (n + 1)
+    ratio = 0.8 if ratio is None else float(ratio)
+    if not 0.0 <= ratio <= 1.0:
+        raise ValueError(f"her ratio must be in [0, 1], got {ratio}")
+    return ratio
+
+
+class GoalRelabelBuffer(HERReplayBuffer):
+    """A replay buffer that relabels desired goals in hindsight, at sample time.
+
+    Args:
+        goal_reward: the env's reward as a function of goals (:class:`GoalReward`).
+
+    Keyword Args:
+        her_ratio: share of each sampled batch that is relabelled (see :func:`her_ratio`).
+        strategy: TorchRL's ``"future"`` (default), ``"final"``, ``"episode"`` or ``"random"``.
+        segment: ``False``: one env step per transition (flat SAC, the HAS low level);
+            ``True``: HAS high-level transitions, whose reward is recomputed over
+            ``"segment_achieved_goal"[:segment_length]``.
+        observation_keys: observations that end with the desired goal (rewritten with it).
+        traj_key: the trajectory id that groups rows into episodes on ``extend``; rows
+            without it are written as they come (they must then arrive episode by episode).
+        **kwargs: ``storage``, ``batch_size``, ... of ``TensorDictReplayBuffer``.
+
+    ``sample(return_info=True)`` also returns ``info["relabelled"]``, a bool mask of the
+    rows that got a new goal.
+
+    Example:
+        >>> from torchrl.data import LazyTensorStorage
+        >>> rb = GoalRelabelBuffer(GoalReward("PointMass"), storage=LazyTensorStorage(1000),
+        ...                        batch_size=64)
+        >>> # for batch in collector: rb.extend(batch.reshape(-1)); td = rb.sample()
+    """
+
+    def __init__(
+        self,
+        goal_reward: GoalReward,
+        *,
+        her_ratio: float = 0.8,
+        strategy: str = "future",
+        segment: bool = False,
+        observation_keys: tuple[str, ...] = (_keys.OBSERVATION,),
+        traj_key=_keys.TRAJ_IDS,
+        **kwargs,
+    ) -> None:
+        super().__init__(
+            reward_fn=self._reward,
+            her_ratio=her_ratio,
+            strategy=strategy,
+            goal_key=_keys.DESIRED_GOAL,
+            achieved_goal_key=("next", _keys.ACHIEVED_GOAL),
+            **kwargs,
+        )
+        self.goal_reward = goal_reward
+        self.segment = bool(segment)
+        self.observation_keys = tuple(observation_keys)
+        self.traj_key = traj_key
+        self._pending: TensorDictBase | None = None
+
+    # --- writing whole episodes -------------------------------------------------------------
+    def extend(self, data: TensorDictBase, **kwargs):
+        """Stores the rows of every episode that has ended; keeps the others until it does."""
+        if data.ndim != 1:
+            data = data.reshape(-1)
+        if self.traj_key not in data.keys(True):
+            return super().extend(data, **kwargs)
+        if self._pending is not None and self._pending.numel():
+            data = torch.cat([self._pending, data.select(*self._pending.keys(True, True))])
+        traj = data.get(self.traj_key).reshape(-1)
+        done = data.get(("next", _keys.DONE)).reshape(-1)
+        finished = torch.isin(traj, traj[done])
+        self._pending = data[~finished].clone()
+        if not finished.any():
+            return None
+        rows = data[finished]
+        # stable: keeps each episode's rows in time order
+        order = torch.sort(rows.get(self.traj_key).reshape(-1), stable=True).indices
+        return super().extend(rows[order], **kwargs)
+
+    @property
+    def pending(self) -> int:
+        """Rows held back until their episode ends."""
+        return 0 if self._pending is None else self._pending.numel()
+
+    def discard_unfinished(self) -> int:
+        """Drops the held rows (their episodes will not go on, e.g. after a resume that
+        restarted the envs); returns how many were dropped."""
+        dropped = self.pending
+        self._pending = None
+        return dropped
+
+    # --- relabelling ------------------------------------------------------------------------
+    def _sample(self, batch_size: int):
+        self._validate_storage_keys()
+        data, info = TensorDictReplayBuffer._sample(self, batch_size)
+        n = data.shape[0]
+        relabelled = torch.zeros(n, dtype=torch.bool)
+        n_her = int(n * self.her_ratio)
+        episode_ends = self._get_episode_ends(self._storage)
+        if n_her and len(episode_ends):
+            idx = info["index"]
+            idx = torch.as_tensor(idx[0] if isinstance(idx, tuple) else idx)[:n_her]
+            starts, ends = self._get_episode_range(idx, episode_ends)
+            source = self._sample_goal_indices(idx, starts, ends, len(self._storage))
+            goals = self._storage.get(source).get(self.achieved_goal_key)
+            data = torch.cat([self.relabel(data[:n_her], goals), data[n_her:]])
+            relabelled[:n_her] = True
+        info["relabelled"] = relabelled
+        return data, info
+
+    def relabel(self, td: TensorDictBase, goal: torch.Tensor) -> TensorDictBase:
+        """``td`` with ``goal`` as its desired goal: goals, observations, reward, termination."""
+        td = td.clone()
+        goal = goal.to(td.get(_keys.DESIRED_GOAL).dtype)
+        gdim = goal.shape[-1]
+        for prefix in ((), ("next",)):
+            td.set(prefix + (_keys.DESIRED_GOAL,), goal)
+            for key in self.observation_keys:
+                obs = td.get(prefix + (key,))
+                if obs is None:
+                    continue
+                obs = obs.clone()
+                obs[..., -gdim:] = goal
+                td.set(prefix + (key,), obs)
+        reward, success = self._reward_and_success(td)
+        td.set(self.reward_key, reward)
+        if self.goal_reward.terminates_on_success:
+            terminated = td.get(("next", _keys.TERMINATED))
+            terminated = success.reshape(terminated.shape)
+            td.set(("next", _keys.TERMINATED), terminated)
+            truncated = td.get(("next", _keys.TRUNCATED), None)
+            done = terminated if truncated is None else terminated | truncated
+            td.set(("next", _keys.DONE), done)
+            if ("next", _keys.OPTION_END) in td.keys(True):
+                td.set(("next", _keys.OPTION_END), td.get(("next", _keys.OPTION_END)) | terminated)
+        return td
+
+    def _reward(self, td: TensorDictBase) -> torch.Tensor:
+        return self._reward_and_success(td)[0]
+
+    def _reward_and_success(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        goal = td.get(_keys.DESIRED_GOAL)
+        if not self.segment:
+            reward = self.goal_reward(td.get(("next", _keys.ACHIEVED_GOAL)), goal)
+            return reward, reward == 0
+        achieved = td.get(_keys.SEGMENT_ACHIEVED_GOAL)  # [n, k, goal_dim]
+        length = td.get(_keys.SEGMENT_LENGTH).reshape(-1, 1)
+        step_reward = self.goal_reward(achieved, goal.unsqueeze(-2)).squeeze(-1)  # [n, k]
+        in_segment = torch.arange(achieved.shape[-2]) < length
+        reached = (step_reward == 0) & in_segment
+        if self.goal_reward.terminates_on_success:
+            # the episode ends at the first step that reaches the goal: count up to it
+            before = torch.cumsum(reached.int(), -1) - reached.int()
+            in_segment = in_segment & (before == 0)
+        reward = (step_reward * in_segment).sum(-1, keepdim=True)
+        return reward, reached.any(-1, keepdim=True)
+
+    def _validate_storage_keys(self) -> None:
+        if self._keys_validated or len(self._storage) == 0:
+            return
+        super()._validate_storage_keys()
+        row = self._storage.get(torch.tensor([0]))
+        if self.segment and _keys.SEGMENT_ACHIEVED_GOAL not in row.keys():
+            raise KeyError(
+                f"high-level transitions carry no {_keys.SEGMENT_ACHIEVED_GOAL!r}: build them "
+                "with TransitionBuilder(k, segment_goals=True)"
+            )
+        goal = row.get(_keys.DESIRED_GOAL)
+        for key in self.observation_keys:
+            obs = row.get(key, None)
+            if obs is not None and not torch.equal(obs[..., -goal.shape[-1]:], goal):
+                raise ValueError(
+                    f"{key!r} does not end with {_keys.DESIRED_GOAL!r}: relabelling writes the "
+                    "new goal into its last goal_dim entries (make_env builds it as "
+                    "cat(state, desired_goal)); pass observation_keys=() if the goal is elsewhere"
+                )
+
+    # --- checkpoints ------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state["_pending"] = self._pending
+        return state
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        state_dict = dict(state_dict)
+        self._pending = state_dict.pop("_pending", None)
+        super().load_state_dict(state_dict)
+
+    def empty(self, empty_write_count: bool = True) -> None:
+        super().empty(empty_write_count=empty_write_count)
+        self._pending = None
