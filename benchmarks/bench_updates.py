@@ -44,13 +44,16 @@ def sac_like_flops(obs: int, act: int, extra: int, batch: int, extra_critic_pass
 
 FLOPS = {
     "TorchRL SACLoss (stock, via FlatSACAgent)": lambda b: sac_like_flops(OBS, ACT, 0, b),
-    "plain-PyTorch SAC": lambda b: sac_like_flops(OBS, ACT, 0, b),
+    "TorchRL SACLoss + fused Adam (the flat baseline)": lambda b: sac_like_flops(OBS, ACT, 0, b),
+    "plain-PyTorch SAC (fused Adam)": lambda b: sac_like_flops(OBS, ACT, 0, b),
     "HAS low level (SAC on r_in)": lambda b: sac_like_flops(OBS, ACT, OPT, b)
     + mlp_flops(STATE, OPT, b),  # the intrinsic reward's discriminator pass
     # Eq. 6 evaluates the target critics at o_t as well as at o+
     "HAS high level (SAC, Eq. 6)": lambda b: sac_like_flops(OBS, OPT, 0, b, extra_critic_passes=2),
     "HAS discriminator": lambda b: 3 * mlp_flops(STATE, OPT, b),
 }
+FLOPS["HAS low level, reference path (TorchRL SACLoss)"] = FLOPS["HAS low level (SAC on r_in)"]
+FLOPS["HAS high level, reference path"] = FLOPS["HAS high level (SAC, Eq. 6)"]
 FLOPS["HAS full step (one of each)"] = lambda b: sum(
     FLOPS[k](b) for k in ("HAS low level (SAC on r_in)", "HAS high level (SAC, Eq. 6)", "HAS discriminator"))
 
@@ -75,13 +78,16 @@ def high_batch(b: int) -> TensorDict:
     return td
 
 
-def stock_sac(b: int):
+def stock_sac(b: int, fused_adam: bool = False):
+    """TorchRL's SACLoss update as FlatSACAgent runs it; ``fused_adam=False``: with torch's
+    default (foreach) Adam, i.e. what a TorchRL user gets without choosing."""
     from torchrl.data import Bounded
-    from torchrl.objectives import SoftUpdate
 
     from torchrl_has.flat import FlatSACAgent, SACConfig
 
     agent = FlatSACAgent(SACConfig(hidden=(HID, HID)), OBS, Bounded(-1.0, 1.0, shape=(ACT,)))
+    if not fused_adam:
+        agent.optimizers["sac"] = torch.optim.Adam(agent.loss.parameters(), lr=3e-4)
     batch = low_batch(b)
     return lambda: agent.update("sac", batch.clone())
 
@@ -98,7 +104,8 @@ class _PlainSAC:
         self.q_target = nn.ModuleList([net(OBS + ACT, 1) for _ in range(2)])
         self.q_target.load_state_dict(self.q.state_dict())
         self.log_alpha = torch.zeros((), requires_grad=True)
-        self.opt = torch.optim.Adam([*self.actor.parameters(), *self.q.parameters(), self.log_alpha], lr=3e-4)
+        self.opt = torch.optim.Adam([*self.actor.parameters(), *self.q.parameters(), self.log_alpha], lr=3e-4,
+                                    fused=True)
         self.s, self.a = torch.randn(b, OBS), torch.rand(b, ACT) * 2 - 1
         self.r, self.s2 = -0.1 * torch.ones(b, 1), torch.randn(b, OBS)
 
@@ -140,14 +147,19 @@ def has_learners(b: int):
     from torchrl_has.agent import HASAgent, HASConfig
 
     agent = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
+    reference = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)),
+                         fast_losses=False)
     low, high = low_batch(b), high_batch(b)
     fns = {
+        "HAS low level, reference path (TorchRL SACLoss)": lambda: reference.update_low(low.clone()),
+        "HAS high level, reference path": lambda: reference.update_high(high.clone()),
         "HAS low level (SAC on r_in)": lambda: agent.update_low(low.clone()),
         "HAS high level (SAC, Eq. 6)": lambda: agent.update_high(high.clone()),
         "HAS discriminator": lambda: agent.update_discriminator(low.clone()),
     }
 
-    learners = list(fns.values())
+    learners = [fns[k] for k in ("HAS low level (SAC on r_in)", "HAS high level (SAC, Eq. 6)",
+                                 "HAS discriminator")]
 
     def full():
         for fn in learners:
@@ -167,9 +179,10 @@ def main() -> None:
     torch.manual_seed(0)
     gflops = matmul_gflops()
     cases = {"TorchRL SACLoss (stock, via FlatSACAgent)": stock_sac(args.batch),
-             "plain-PyTorch SAC": _PlainSAC(args.batch)}
+             "TorchRL SACLoss + fused Adam (the flat baseline)": stock_sac(args.batch, fused_adam=True),
+             "plain-PyTorch SAC (fused Adam)": _PlainSAC(args.batch)}
     cases.update(has_learners(args.batch))
-    stock = None
+    stock = None  # the first case
     rows = []
     for name, fn in cases.items():
         ups = rate(fn, args.n)

@@ -36,6 +36,7 @@ from torchrl_has.modules import (
 from torchrl_has.data import TransitionBuilder
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.modules.termination import MODES
+from torchrl_has.objectives.fast import FastSACLoss
 from torchrl_has.objectives import (
     DiscreteHighLevelSACLoss,
     DiscriminatorLoss,
@@ -137,6 +138,10 @@ class HASAgent(OptimizersMixin, nn.Module):
         action_spec: the env's action spec (a ``Bounded`` box).
         segment_goals: the high-level transitions carry their segment's achieved goals,
             for hindsight relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`).
+        fast_losses: compute the continuous SAC losses with
+            :class:`~torchrl_has.objectives.fast.FastSACLoss` (the same losses and
+            gradients as the TorchRL loss modules, about twice as fast on a CPU);
+            ``False``: call the loss modules (the reference path).
 
     Example:
         >>> from torchrl.data import Bounded
@@ -154,6 +159,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         action_spec: Bounded,
         *,
         segment_goals: bool = False,
+        fast_losses: bool = True,
     ):
         super().__init__()
         config.validate()
@@ -235,14 +241,19 @@ class HASAgent(OptimizersMixin, nn.Module):
             "low": SoftUpdate(self.low_loss, tau=config.tau),
         }
         self.optimizers = {
-            "high": torch.optim.Adam(self.high_loss.parameters(), lr=config.lr),
-            "low": torch.optim.Adam(self.low_loss.parameters(), lr=config.lr),
-            "discriminator": torch.optim.Adam(self.discriminator.parameters(), lr=config.lr),
+            "high": adam(self.high_loss.parameters(), config.lr),
+            "low": adam(self.low_loss.parameters(), config.lr),
+            "discriminator": adam(self.discriminator.parameters(), config.lr),
         }
         if self.termination_loss is not None:
-            self.optimizers["termination"] = torch.optim.Adam(
-                self.termination_network.parameters(), lr=config.lr
-            )
+            self.optimizers["termination"] = adam(self.termination_network.parameters(), config.lr)
+        # the loss modules stay the reference (and the HAS-CO discrete high level's path)
+        self._low_forward = FastSACLoss(self.low_loss) if fast_losses else self.low_loss
+        self._high_forward = (
+            FastSACLoss(self.high_loss)
+            if fast_losses and isinstance(self.high_loss, HighLevelSACLoss)
+            else self.high_loss
+        )
 
     # --- data statistics --------------------------------------------------------------------
     def observe(self, batch: TensorDictBase) -> None:
@@ -282,7 +293,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         """One SAC step of pi_o on the intrinsic reward, relabelled with the current q_psi."""
         self.obs_norm(batch)
         self.intrinsic_reward(batch)
-        out = self.low_loss(batch)
+        out = self._low_forward(batch)
         self._step("low", out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
         self.target_updaters["low"].step()
         return {
@@ -295,7 +306,7 @@ class HASAgent(OptimizersMixin, nn.Module):
     def update_high(self, batch: TensorDictBase) -> dict[str, float]:
         """One SAC step of pi_O and Q with the Eq. 6 target (and HAS-CO's termination)."""
         self.obs_norm(batch)
-        out = self.high_loss(batch)
+        out = self._high_forward(batch)
         self._step("high", out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
         self.target_updaters["high"].step()
         metrics = {
@@ -318,6 +329,15 @@ class HASAgent(OptimizersMixin, nn.Module):
             "log_prob": out["discriminator_log_prob"].item(),
         }
 
+
+
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel where torch has one for the device (CPU: since 2.4).
+
+    The per-tensor (foreach) Adam takes about a quarter of a SAC update on this CPU;
+    the fused one a few times less (``benchmarks/bench_updates.py``).
+    """
+    return torch.optim.Adam(params, lr=lr, fused=True)
 
 
 class NonFiniteError(FloatingPointError):

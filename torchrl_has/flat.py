@@ -19,7 +19,7 @@ from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from torchrl_has import _keys
-from torchrl_has.agent import OptimizersMixin, optimizer_step
+from torchrl_has.agent import OptimizersMixin, adam, optimizer_step
 from torchrl_has.data.transitions import DEFAULT_EXCLUDE
 from torchrl_has.modules import ObservationNorm, make_critic
 from torchrl_has.modules._nets import NormalHead
@@ -87,7 +87,7 @@ class FlatSACAgent(OptimizersMixin, nn.Module):
         self.actor = actor
         self.policy = TensorDictSequential(self.obs_norm, actor)
         self.target_updaters = {"sac": SoftUpdate(self.loss, tau=config.tau)}
-        self.optimizers = {"sac": torch.optim.Adam(self.loss.parameters(), lr=config.lr)}
+        self.optimizers = {"sac": adam(self.loss.parameters(), config.lr)}
 
     def observe(self, batch: TensorDictBase) -> None:
         self.obs_norm.update(batch)

@@ -245,9 +245,9 @@ class HASTermination(TensorDictModuleBase):
                     beta = torch.zeros_like(is_decision, dtype=prev.dtype)
                 else:
                     obs = tensordict.get(k.observation)
-                    beta = switch_probability(
-                        self.q_value(obs, estimate), self.q_value(obs, prev), self.temperature
-                    )
+                    # Q(s, o+) and Q(s, o-) in one pass over both heads
+                    q = self.q_value(torch.stack([obs, obs]), torch.stack([estimate, prev]))
+                    beta = switch_probability(q[0], q[1], self.temperature)
                     if exploration_type() not in _EVAL_TYPES and self.eta > 0:
                         beta = (beta + self.incentive()).clamp(0.0, 1.0)
             else:

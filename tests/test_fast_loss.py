@@ -1,0 +1,88 @@
+"""The fast path computes the reference losses and gradients (same batch, same seed)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded
+
+from torchrl_has import _keys
+from torchrl_has.agent import HASAgent, HASConfig
+from torchrl_has.objectives.fast import FastSACLoss
+
+B, OBS, ACT, OPT = 32, 7, 3, 4
+
+
+def _agent() -> HASAgent:
+    torch.manual_seed(0)
+    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(24, 24)), obs_dim=OBS, state_dim=5,
+                     action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
+    # targets and alpha away from their initial values, so a mix-up between online and
+    # target parameters, or a missing alpha, shows
+    with torch.no_grad():
+        for loss in (agent.low_loss, agent.high_loss):
+            for p in loss.target_qvalue_network_params.values(True, True):
+                p.add_(0.1 * torch.randn_like(p))
+            loss.log_alpha.fill_(-0.7)
+    return agent
+
+
+def _batch() -> TensorDict:
+    g = torch.Generator().manual_seed(1)
+    u = lambda *s: torch.rand(*s, generator=g) * 2 - 1  # noqa: E731
+    return TensorDict({
+        _keys.OBSERVATION_NORM: torch.randn(B, OBS, generator=g), _keys.ACTION: u(B, ACT),
+        _keys.OPTION: u(B, OPT),
+        "next": {_keys.OBSERVATION_NORM: torch.randn(B, OBS, generator=g), _keys.OPTION: u(B, OPT),
+                 _keys.REWARD: -torch.rand(B, 1, generator=g),
+                 _keys.INTRINSIC_REWARD: torch.randn(B, 1, generator=g),
+                 _keys.OPTION_END: torch.rand(B, 1, generator=g) < 0.3,
+                 _keys.TERMINATED: torch.rand(B, 1, generator=g) < 0.3,
+                 _keys.DONE: torch.rand(B, 1, generator=g) < 0.3},
+    }, [B])
+
+
+def _losses_and_grads(loss, compute, td):
+    for p in loss.parameters():
+        p.grad = None
+    torch.manual_seed(123)
+    out = compute(td.clone())
+    total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+    total.backward()
+    grads = {name: p.grad.clone() for name, p in loss.named_parameters() if p.grad is not None}
+    return {k: out[k].detach().clone() for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha")}, grads
+
+
+@pytest.mark.parametrize("level", ["low", "high"])
+def test_fast_path_gives_the_reference_losses_and_gradients(level):
+    agent = _agent()
+    loss = getattr(agent, f"{level}_loss")
+    td = _batch()
+    ref_out, ref_grads = _losses_and_grads(loss, loss, td)
+    fast_out, fast_grads = _losses_and_grads(loss, FastSACLoss(loss), td)
+    for key, value in ref_out.items():
+        torch.testing.assert_close(fast_out[key], value, rtol=1e-5, atol=1e-6, msg=key)
+    assert fast_grads.keys() == ref_grads.keys()
+    assert len(ref_grads) >= 7  # actor, both critic heads' layers, log_alpha
+    for name, grad in ref_grads.items():
+        assert grad.abs().sum() > 0, name
+        torch.testing.assert_close(fast_grads[name], grad, rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_a_different_seed_changes_the_sampled_losses():
+    # the comparison above is not vacuous: the losses depend on the random draws
+    agent = _agent()
+    fast = FastSACLoss(agent.low_loss)
+    torch.manual_seed(1)
+    a = fast(_batch())["loss_actor"]
+    torch.manual_seed(2)
+    assert not torch.equal(a, fast(_batch())["loss_actor"])
+
+
+def test_other_losses_are_refused():
+    from torchrl.objectives import SACLoss
+
+    agent = _agent()
+    with pytest.raises(TypeError, match="LowLevelSACLoss or HighLevelSACLoss"):
+        FastSACLoss(SACLoss(agent.intra_policy, agent.low_loss.qvalue_network))
