@@ -1,6 +1,6 @@
 """The training loop: frames/s of the `has` and `sac` recipes at the same updates per frame.
 
-    python benchmarks/bench_loop.py [--task FetchReach] [--frames 3000] [--upf 1.0]
+    python benchmarks/bench_loop.py [--task FetchReach] [--frames 3000] [--upf 1.0] [--envs 1]
 
 Both runs use the Trainer as the recipes do (HAS: its low level at ``--upf`` updates per
 env step plus its high level and discriminator; SAC: ``--upf``), no evaluation until the
@@ -25,6 +25,7 @@ from torchrl_has.train import Trainer, TrainConfig  # noqa: E402
 def loop_fps(algorithm: str, args) -> tuple[float, dict]:
     cfg = TrainConfig(
         task=args.task, algorithm=algorithm, total_frames=args.frames, warmup_frames=256,
+        num_envs=args.envs, frames_per_batch=50 // args.envs * args.envs,
         low_updates_per_frame=args.upf, high_updates_per_frame=args.upf / 3,
         discriminator_updates_per_frame=args.upf / 4, eval_interval=10**9, eval_episodes=1,
         checkpoint_interval=0, agent=HASConfig(),
@@ -51,6 +52,7 @@ def main() -> None:
     parser.add_argument("--task", default="FetchReach")
     parser.add_argument("--frames", type=int, default=3000)
     parser.add_argument("--upf", type=float, default=1.0, help="low-level / SAC updates per env step")
+    parser.add_argument("--envs", type=int, default=1, help="envs stepped together (SerialEnv)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = []
@@ -58,7 +60,8 @@ def main() -> None:
         fps, t = loop_fps(algorithm, args)
         rows.append([algorithm, fps, t["collect"], t["process"], t["update"], str(t["updates"])])
     rows.append(["has / sac", rows[1][1] / rows[0][1], "", "", "", ""])
-    print(f"{args.task}, {args.frames} env steps, {args.upf} low-level/SAC updates per step, {machine()}\n")
+    print(f"{args.task}, {args.frames} env steps, {args.envs} env(s), {args.upf} low-level/SAC updates "
+          f"per step, {machine()}\n")
     print(table(["loop", "frames/s", "collect ms/frame", "process ms/frame", "update ms/frame", "updates"], rows))
 
 
