@@ -85,6 +85,9 @@ PAPER_NAMES: dict[str, str] = {
     "hidio": "HIDIO",
     "sac": "SAC",
     "sacr": "SACR",
+    # beyond the paper
+    "has_her": "HAS + HER",
+    "sac_her": "SAC + HER",
 }
 
 
