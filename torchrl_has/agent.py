@@ -140,7 +140,7 @@ class HASAgent(OptimizersMixin, nn.Module):
             for hindsight relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`).
         fast_losses: compute the continuous SAC losses with
             :class:`~torchrl_has.objectives.fast.FastSACLoss` (the same losses and
-            gradients as the TorchRL loss modules, about twice as fast on a CPU);
+            gradients as the TorchRL loss modules, about 1.3x as fast on this CPU);
             ``False``: call the loss modules (the reference path).
 
     Example:

@@ -1,7 +1,7 @@
 """A fast path for the two HAS SAC losses: the same math on plain tensors.
 
 TorchRL's ``SACLoss`` spends most of an update on this CPU in TensorDict bookkeeping
-(``benchmarks/bench_updates.py``: its forward pass takes about twice its backward).
+(profiled on this CPU: its forward pass took about twice as long as its backward).
 :class:`FastSACLoss` computes exactly what ``loss(tensordict)`` computes for
 :class:`~torchrl_has.objectives.LowLevelSACLoss` and
 :class:`~torchrl_has.objectives.HighLevelSACLoss`, reading the loss's own parameters (so
