@@ -53,13 +53,7 @@ def make_train_config(cfg: DictConfig) -> TrainConfig:
         eval_envs=cfg.eval.envs,
         checkpoint_interval=cfg.checkpoint.interval,
         agent=agent,
-        her=HERConfig(
-            enabled=cfg.her.enabled,
-            ratio=cfg.her.ratio,
-            relabels_per_transition=cfg.her.relabels_per_transition,
-            strategy=cfg.her.strategy,
-            low_level=cfg.her.low_level,
-        ),
+        her=HERConfig(**OmegaConf.to_container(cfg.her)),
     )
     train_cfg.validate()
     return train_cfg

@@ -201,18 +201,26 @@ def test_train_config_defaults_are_valid():
     HASConfig().validate()
 
 
-def test_a_fetch_run_resumes_with_fresh_episodes(tmp_path):
-    cfg = recipe_config(*TINY, "env.task=FetchReach", "env.num_envs=1", "collector.frames_per_batch=25",
-                        "collector.total_frames=150", "collector.warmup_frames=50")
+FETCH_TINY = [*TINY, "env.task=FetchReach", "env.num_envs=1", "collector.frames_per_batch=25",
+              "collector.total_frames=150", "collector.warmup_frames=50"]
+
+
+def _stopped_by_ctrl_c(cfg: TrainConfig, run_dir, at_frames: int) -> Trainer:
+    """A run stopped by SIGINT after ``at_frames`` env steps (its checkpoint written)."""
 
     def interrupt(frames, metrics):
-        if frames == 75:
+        if frames == at_frames:
             os.kill(os.getpid(), signal.SIGINT)
 
-    trainer = Trainer(cfg, tmp_path, on_batch=interrupt)
+    trainer = Trainer(cfg, run_dir, on_batch=interrupt)
     with pytest.raises(TrainingStopped):
         trainer.run()
     trainer.close()
+    return trainer
+
+
+def test_a_fetch_run_resumes_with_fresh_episodes(tmp_path):
+    _stopped_by_ctrl_c(recipe_config(*FETCH_TINY), tmp_path, at_frames=75)
     resumed = Trainer.resume(tmp_path)
     try:
         result = resumed.run()
@@ -227,18 +235,7 @@ def test_a_fetch_run_resumes_with_fresh_episodes(tmp_path):
 
 
 def test_a_fetch_her_run_drops_the_held_rows_of_the_restarted_episodes(tmp_path):
-    cfg = recipe_config(*TINY, "variant=sac_her", "env.task=FetchReach", "env.num_envs=1",
-                        "collector.frames_per_batch=25", "collector.total_frames=150",
-                        "collector.warmup_frames=50")
-
-    def interrupt(frames, metrics):
-        if frames == 75:
-            os.kill(os.getpid(), signal.SIGINT)
-
-    trainer = Trainer(cfg, tmp_path, on_batch=interrupt)
-    with pytest.raises(TrainingStopped):
-        trainer.run()
-    trainer.close()
+    trainer = _stopped_by_ctrl_c(recipe_config(*FETCH_TINY, "variant=sac_her"), tmp_path, at_frames=75)
     assert trainer.buffers["sac"].pending == 25  # the second episode, held until its end
     resumed = Trainer.resume(tmp_path)
     assert resumed.buffers["sac"].pending == 0  # that episode restarted: its rows go

@@ -334,8 +334,8 @@ class HASAgent(OptimizersMixin, nn.Module):
 def adam(params, lr: float) -> torch.optim.Adam:
     """Adam with the fused kernel where torch has one for the device (CPU: since 2.4).
 
-    The per-tensor (foreach) Adam takes about a quarter of a SAC update on this CPU;
-    the fused one a few times less (``benchmarks/bench_updates.py``).
+    Profiled on this CPU, the per-tensor (foreach) Adam step took about an eighth of a
+    stock SAC update, and the fused step about a third of the foreach one's time.
     """
     return torch.optim.Adam(params, lr=lr, fused=True)
 

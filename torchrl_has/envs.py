@@ -173,9 +173,6 @@ class GoalReward:
         self.terminates_on_success = self.task == "PointMass"
         self._fetch = None
 
-    def __getstate__(self) -> dict:
-        return {**self.__dict__, "_fetch": None}  # the gymnasium env is rebuilt on use
-
     def _compute_reward(self):
         if self._fetch is None:
             import gymnasium

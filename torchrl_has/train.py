@@ -35,6 +35,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.her import HindsightStrategy
 from torchrl.envs import FrameSkipTransform
 
 from torchrl_has import _keys
@@ -54,7 +55,7 @@ CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_VERSION = 1
 
 
-HER_STRATEGIES = ("future", "final", "episode", "random")
+HER_STRATEGIES = tuple(s.value for s in HindsightStrategy)
 
 
 @dataclass

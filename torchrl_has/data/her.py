@@ -180,8 +180,7 @@ class GoalRelabelBuffer(HERReplayBuffer):
         reward, success = self._reward_and_success(td)
         td.set(self.reward_key, reward)
         if self.goal_reward.terminates_on_success:
-            terminated = td.get(("next", _keys.TERMINATED))
-            terminated = success.reshape(terminated.shape)
+            terminated = success.reshape(td.get(("next", _keys.TERMINATED)).shape)
             td.set(("next", _keys.TERMINATED), terminated)
             truncated = td.get(("next", _keys.TRUNCATED), None)
             done = terminated if truncated is None else terminated | truncated

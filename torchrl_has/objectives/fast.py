@@ -87,7 +87,7 @@ class FastSACLoss:
         return x
 
     def _critic_input(self, td: TensorDictBase, prefix: tuple, action: torch.Tensor | None = None) -> torch.Tensor:
-        parts = [td.get(prefix + (k,) if isinstance(k, str) else prefix + tuple(k)) for k in self.critic_keys]
+        parts = self._get(td, prefix, self.critic_keys)
         if action is not None:
             parts[self.action_slot] = action
         return torch.cat(parts, -1)
