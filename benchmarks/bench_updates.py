@@ -1,11 +1,12 @@
 """Update speed: each HAS learner, one full HAS update step, TorchRL's stock SACLoss update
 and a plain-PyTorch SAC update of the same shapes, against the arithmetic bound.
 
-    python benchmarks/bench_updates.py [--batch 256] [--n 50]
+    python benchmarks/bench_updates.py [--batch 256] [--n 10] [--rounds 9]
 
 Shapes: obs 28, action 4, option 6, two hidden layers of 256 (FetchPush). FLOPs per update
-are counted from the layer shapes (backward ~ 2x forward); the bound is FLOPs / (matmul GFLOP/s measured
-in the same run), and "of bound" is the share of the measured time it accounts for.
+are counted from the layer shapes (see ``sac_like_flops``); the bound is FLOPs / (256x256 matmul
+GFLOP/s, measured interleaved with the cases), and "of bound" is the share of the measured time it
+accounts for. The cases run interleaved, round after round, and each row is its median round.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, rate, table  # noqa: E402
+from _common import interleaved_rates, machine, table  # noqa: E402
 
 import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
@@ -24,9 +25,17 @@ from torch import nn  # noqa: E402
 OBS, STATE, ACT, OPT, HID = 28, 25, 4, 6, 256
 
 
-def matmul_gflops(size: int = 256, n: int = 200) -> float:
+MATMULS = 25  # per call of the matmul case
+
+
+def matmul_case(size: int = 256):
     a, b = torch.randn(size, size), torch.randn(size, size)
-    return 2 * size**3 * rate(lambda: a @ b, n) / 1e9
+
+    def run():
+        for _ in range(MATMULS):
+            a @ b
+
+    return run
 
 
 def mlp_flops(inputs: int, outputs: int, batch: int) -> float:
@@ -34,12 +43,20 @@ def mlp_flops(inputs: int, outputs: int, batch: int) -> float:
     return 2 * batch * (inputs * HID + HID * HID + HID * outputs)
 
 
-def sac_like_flops(obs: int, act: int, extra: int, batch: int, extra_critic_passes: int = 0) -> float:
-    """FLOPs of one SAC update, counted from the layer shapes: forward = actor on s and s',
-    twin critics on (s', a'), (s, a) and (s, a~) (+ extra passes), backward ~ 2x forward."""
+def sac_like_flops(obs: int, act: int, extra: int, batch: int, extra_target_passes: int = 0) -> float:
+    """Matmul FLOPs of one SAC update, counted from the layer shapes.
+
+    Forward: the actor on s' (no grad) and on s; the twin critics on (s', a') (no grad),
+    on (s, a) and on (s, a~) (+ ``extra_target_passes`` no-grad passes). Backward, at
+    2x a forward where weights and inputs need gradients and 1x where only inputs do:
+    the actor on s (2x), the critics on (s, a) (2x) and on (s, a~) (1x: their
+    parameters are detached there).
+    """
     actor = mlp_flops(obs + extra, 2 * act, batch)
-    critic = mlp_flops(obs + extra + act, 1, batch)
-    return 3 * (2 * actor + (6 + extra_critic_passes) * critic)
+    twin = 2 * mlp_flops(obs + extra + act, 1, batch)
+    forward = 2 * actor + (3 + extra_target_passes) * twin
+    backward = 2 * actor + 2 * twin + twin
+    return forward + backward
 
 
 FLOPS = {
@@ -49,7 +66,7 @@ FLOPS = {
     "HAS low level (SAC on r_in)": lambda b: sac_like_flops(OBS, ACT, OPT, b)
     + mlp_flops(STATE, OPT, b),  # the intrinsic reward's discriminator pass
     # Eq. 6 evaluates the target critics at o_t as well as at o+
-    "HAS high level (SAC, Eq. 6)": lambda b: sac_like_flops(OBS, OPT, 0, b, extra_critic_passes=2),
+    "HAS high level (SAC, Eq. 6)": lambda b: sac_like_flops(OBS, OPT, 0, b, extra_target_passes=1),
     "HAS discriminator": lambda b: 3 * mlp_flops(STATE, OPT, b),
 }
 FLOPS["HAS low level, reference path (TorchRL SACLoss)"] = FLOPS["HAS low level (SAC on r_in)"]
@@ -172,20 +189,22 @@ def has_learners(b: int):
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--batch", type=int, default=256)
-    parser.add_argument("--n", type=int, default=50)
+    parser.add_argument("--n", type=int, default=10, help="updates per case and round")
+    parser.add_argument("--rounds", type=int, default=9, help="interleaved rounds (the median is shown)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    gflops = matmul_gflops()
-    cases = {"TorchRL SACLoss (stock, via FlatSACAgent)": stock_sac(args.batch),
+    cases = {"256x256 matmul": matmul_case(),
+             "TorchRL SACLoss (stock, via FlatSACAgent)": stock_sac(args.batch),
              "TorchRL SACLoss + fused Adam (the flat baseline)": stock_sac(args.batch, fused_adam=True),
              "plain-PyTorch SAC (fused Adam)": _PlainSAC(args.batch)}
     cases.update(has_learners(args.batch))
+    rates = interleaved_rates(cases, args.n, args.rounds)
+    gflops = 2 * 256**3 * MATMULS * rates.pop("256x256 matmul") / 1e9
     stock = None  # the first case
     rows = []
-    for name, fn in cases.items():
-        ups = rate(fn, args.n)
+    for name, ups in rates.items():
         f = FLOPS[name](args.batch)
         bound_s = f / (gflops * 1e9)
         stock = stock or ups

@@ -14,10 +14,10 @@ from torchrl_has.objectives.fast import FastSACLoss
 B, OBS, ACT, OPT = 32, 7, 3, 4
 
 
-def _agent() -> HASAgent:
+def _agent(low: float = -1.0, high: float = 1.0) -> HASAgent:
     torch.manual_seed(0)
     agent = HASAgent(HASConfig(option_dim=OPT, hidden=(24, 24)), obs_dim=OBS, state_dim=5,
-                     action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
+                     action_spec=Bounded(low, high, shape=(ACT,)))
     # targets and alpha away from their initial values, so a mix-up between online and
     # target parameters, or a missing alpha, shows
     with torch.no_grad():
@@ -55,9 +55,16 @@ def _losses_and_grads(loss, compute, td):
 
 
 @pytest.mark.parametrize("level", ["low", "high"])
-def test_fast_path_gives_the_reference_losses_and_gradients(level):
-    agent = _agent()
+@pytest.mark.parametrize("case", ["default", "saturated", "bounds"])
+def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
+    # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
+    # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian
+    agent = _agent(-2.0, 0.5) if case == "bounds" else _agent()
     loss = getattr(agent, f"{level}_loss")
+    if case == "saturated":
+        with torch.no_grad():
+            last = [m for m in loss.actor_network.modules() if isinstance(m, torch.nn.Linear)][-1]
+            last.weight.mul_(40.0)
     td = _batch()
     ref_out, ref_grads = _losses_and_grads(loss, loss, td)
     fast_out, fast_grads = _losses_and_grads(loss, FastSACLoss(loss), td)
@@ -86,3 +93,27 @@ def test_other_losses_are_refused():
     agent = _agent()
     with pytest.raises(TypeError, match="LowLevelSACLoss or HighLevelSACLoss"):
         FastSACLoss(SACLoss(agent.intra_policy, agent.low_loss.qvalue_network))
+
+
+def test_foreach_soft_update_gives_the_targets_of_torchrl_soft_update():
+    from torchrl.objectives import SoftUpdate
+
+    from torchrl_has.objectives.fast import ForeachSoftUpdate
+
+    a, b = _agent(), _agent()
+    stock, fast = SoftUpdate(a.low_loss, tau=0.05), ForeachSoftUpdate(b.low_loss, tau=0.05)
+    for step in range(3):
+        with torch.no_grad():  # the same online parameters, moved between the steps
+            for pa, pb in zip(a.low_loss.qvalue_network_params.values(True, True),
+                              b.low_loss.qvalue_network_params.values(True, True)):
+                pa.add_(0.1 * (step + 1))
+                pb.add_(0.1 * (step + 1))
+        stock.step()
+        fast.step()
+    targets = list(zip(a.low_loss.target_qvalue_network_params.values(True, True),
+                       b.low_loss.target_qvalue_network_params.values(True, True)))
+    assert len(targets) == 6
+    for ta, tb in targets:
+        assert torch.equal(ta, tb)
+    moved = _agent().low_loss.target_qvalue_network_params
+    assert not all(torch.equal(t, m) for (t, _), m in zip(targets, moved.values(True, True)))

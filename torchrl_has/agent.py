@@ -36,7 +36,7 @@ from torchrl_has.modules import (
 from torchrl_has.data import TransitionBuilder
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.modules.termination import MODES
-from torchrl_has.objectives.fast import FastSACLoss
+from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
 from torchrl_has.objectives import (
     DiscreteHighLevelSACLoss,
     DiscriminatorLoss,
@@ -236,9 +236,10 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.policy = TensorDictSequential(
             self.obs_norm, self.option_policy, self.termination, self.intra_policy
         )
+        updater = ForeachSoftUpdate if fast_losses else SoftUpdate
         self.target_updaters = {
-            "high": SoftUpdate(self.high_loss, tau=config.tau),
-            "low": SoftUpdate(self.low_loss, tau=config.tau),
+            "high": updater(self.high_loss, tau=config.tau),
+            "low": updater(self.low_loss, tau=config.tau),
         }
         self.optimizers = {
             "high": adam(self.high_loss.parameters(), config.lr),

@@ -8,8 +8,13 @@ TorchRL's ``SACLoss`` spends most of an update on this CPU in TensorDict bookkee
 its optimiser, target updater and checkpoints are unchanged):
 
 - the twin critics run as one batched matmul per layer over their stacked parameters;
-- the actor's network is called on tensors, and its distribution is TorchRL's own class
-  (same sampling, same random draws in the same order, same log-probabilities);
+- the actor's network is called on tensors, and TorchRL's ``TanhNormal`` is written out:
+  the same draw (``normal_`` on the location's shape, as ``Normal.rsample``), TorchRL's own
+  safe tanh, and the log-probability of ``rsample_and_log_prob`` (the Normal's density at
+  the pre-tanh value minus the tanh's and the bounds' log-Jacobians), term for term;
+- the parameters are read once, at construction: they are the loss's own tensors, which
+  the optimiser, the target updater and ``load_state_dict`` change in place;
+- activations are computed in place where autograd needs only their result.
 - the target: TD(0) with SAC's V(s') (low level) or the Eq. 6 V(s') (high level), where
   Q(s', o+) and Q(s', o_t) share one pass.
 
@@ -19,9 +24,13 @@ path's on the same batch and seed.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
+from torchrl.modules.distributions import TanhNormal
+from torchrl.objectives import SoftUpdate
 from torchrl.objectives.sac import compute_rsample_log_prob
 
 from torchrl_has.objectives.high_level import HighLevelSACLoss
@@ -62,28 +71,58 @@ class FastSACLoss:
         dist_module = loss.actor_network.module[-1]
         self.dist_class = dist_module.distribution_class
         self.dist_kwargs = dict(dist_module.distribution_kwargs)
+        self._bounds = self._tanh_normal_bounds()
+        self.online = self._layers(loss.qvalue_network_params)
+        self.target = self._layers(loss.target_qvalue_network_params)
+
+    def _tanh_normal_bounds(self):
+        """``None``: the distribution is not written out (any other class or setting is
+        sampled through its own class); else the affine map of ``[-1, 1]`` to the bounds,
+        ``None`` for the identity."""
+        kwargs = dict(self.dist_kwargs)
+        low, high = kwargs.pop("low", -1.0), kwargs.pop("high", 1.0)
+        if self.dist_class is not TanhNormal or kwargs.get("tanh_loc", False) or not kwargs.get("safe_tanh", True):
+            return None
+        if set(kwargs) - {"tanh_loc", "safe_tanh", "upscale"}:
+            return None
+        low, high = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
+        if not ((high != 1.0).any() or (low != -1.0).any()):
+            return ()
+        half = (high - low) / 2
+        return (high + low) / 2, half, half.abs().log()
 
     # --- the networks on tensors -------------------------------------------------------------
     def _sample(self, inputs: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         loc, scale = self.actor_net(*inputs)
-        return compute_rsample_log_prob(self.dist_class(loc, scale, **self.dist_kwargs))
+        if self._bounds is None:
+            return compute_rsample_log_prob(self.dist_class(loc, scale, **self.dist_kwargs))
+        # TanhNormal.rsample_and_log_prob, written out
+        u = loc + torch.empty(loc.shape, dtype=loc.dtype).normal_() * scale
+        action = _SafeTanh.apply(u)
+        log_prob = (-((u - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI).sum(-1)
+        log_det = 2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))
+        if self._bounds:
+            shift, half, log_half = self._bounds
+            action = shift + half * action
+            log_det = log_det + log_half.expand(u.shape)
+        return action, log_prob - log_det.sum(-1)
 
     @staticmethod
     def _layers(params) -> list[tuple[torch.Tensor, torch.Tensor]]:
         flat = params.flatten_keys(".")
         names = sorted({k.rsplit(".", 1)[0] for k in flat.keys()}, key=lambda n: int(n.rsplit(".", 1)[-1]))
+        if any(set(flat.keys()) - {f"{n}.{p}" for n in names for p in ("weight", "bias")}):
+            raise ValueError("FastSACLoss reads critics of Linear layers (weight and bias) only")
         return [(flat.get(f"{n}.weight"), flat.get(f"{n}.bias")) for n in names]
 
     @staticmethod
     def _critic(layers, x: torch.Tensor) -> torch.Tensor:
-        """Every head on ``x`` ([B, in] or [heads, B, in]) -> [heads, B, 1]."""
-        heads = layers[0][0].shape[0]
-        if x.dim() == 2:
-            x = x.expand(heads, *x.shape)
+        """Every head on ``x`` ([B, in]) -> [heads, B, 1]."""
+        x = x.expand(layers[0][0].shape[0], *x.shape)
         for i, (w, b) in enumerate(layers):
             x = torch.baddbmm(b.unsqueeze(-2), x, w.transpose(-1, -2))
             if i < len(layers) - 1:
-                x = F.relu(x)
+                x = F.relu_(x)  # the matmul's backward does not need its output
         return x
 
     def _critic_input(self, td: TensorDictBase, prefix: tuple, action: torch.Tensor | None = None) -> torch.Tensor:
@@ -99,10 +138,10 @@ class FastSACLoss:
     def __call__(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         loss = self.loss
         alpha = loss._alpha
-        online = self._layers(loss.qvalue_network_params)
+        online = self.online
         nxt = ("next",)
         with torch.no_grad():
-            target_layers = self._layers(loss.target_qvalue_network_params)
+            target_layers = self.target
             next_action, next_log_prob = self._sample(self._get(td, nxt, self.actor_keys))
             next_log_prob = next_log_prob.unsqueeze(-1)
             if self.high:
@@ -130,3 +169,54 @@ class FastSACLoss:
         loss_alpha = (-loss.log_alpha * (log_prob.detach() + loss.target_entropy)).mean()
         return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
                 "alpha": alpha}
+
+
+class ForeachSoftUpdate(SoftUpdate):
+    """TorchRL's ``SoftUpdate``, its per-tensor ``lerp_`` calls made as one foreach call.
+
+    The same lerp with the same weight, so the targets are bit-identical (tested); on this
+    CPU it took ~0.08 ms against ~0.5 ms for an update of a twin 256x256 critic.
+    """
+
+    def step(self) -> None:
+        if not self.initialized:
+            raise RuntimeError(f"{type(self).__name__} must be initialized (init_()) before step()")
+        for name in self._target_names:  # as SoftUpdate.step: lets the loss materialise them
+            getattr(self.loss_module, name)
+        if getattr(self, "_pairs", None) is None:
+            # the leaves themselves (not their .data), so an optimiser or load_state_dict
+            # that changes them in place is seen
+            sources, targets = [], []
+            for key, source in self._sources.items():
+                target = self._targets.get(f"target_{key}")
+                for leaf_key, leaf in source.items(True, True):
+                    sources.append(leaf)
+                    targets.append(target.get(leaf_key))
+            self._pairs = sources, targets
+        sources, targets = self._pairs
+        if any(t.requires_grad for t in targets):
+            raise RuntimeError("the target parameter is part of a graph.")
+        with torch.no_grad():
+            torch._foreach_lerp_(targets, sources, 1 - self.eps)
+
+
+class _SafeTanh(torch.autograd.Function):
+    """TorchRL's ``safetanh_noeps`` (tanh clamped off +-1, gradient from the clamped
+    output), as a classic autograd Function: the same forward and backward, without the
+    signature binding that a Function with ``setup_context`` runs on every call (~0.2 ms)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        lim = 1.0 - torch.finfo(x.dtype).resolution
+        out = x.tanh().clamp(-lim, lim)
+        ctx.save_for_backward(out)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        (out,) = ctx.saved_tensors
+        return grad * (1 - out.pow(2))
+
+
+_LOG_2 = math.log(2.0)
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
