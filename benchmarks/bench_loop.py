@@ -4,13 +4,16 @@
 
 Both runs use the Trainer as the recipes do (HAS: its low level at ``--upf`` updates per
 env step plus its high level and discriminator; SAC: ``--upf``), no evaluation until the
-end, and are timed over the loop only (collect + process + update).
+end, and are timed over the loop only (collect + process + update). The two trainers run
+batch by batch in turn, so both see the same machine (the shared global RNG makes their
+data differ from a lone run's; the speed does not depend on it).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import threading
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -22,7 +25,7 @@ from torchrl_has.agent import HASConfig  # noqa: E402
 from torchrl_has.train import Trainer, TrainConfig  # noqa: E402
 
 
-def loop_fps(algorithm: str, args) -> tuple[float, dict]:
+def make_trainer(algorithm: str, args, on_batch) -> tuple[Trainer, dict, int]:
     cfg = TrainConfig(
         task=args.task, algorithm=algorithm, total_frames=args.frames, warmup_frames=256,
         num_envs=args.envs, frames_per_batch=50 // args.envs * args.envs,
@@ -37,14 +40,54 @@ def loop_fps(algorithm: str, args) -> tuple[float, dict]:
             for key in timing:
                 timing[key] += metrics[f"time/{key}"]
 
-    trainer = Trainer(cfg, log_metrics=log)
-    try:
-        result = trainer.run()
-    finally:
-        trainer.close()
     frames = cfg.total_frames - cfg.warmup_frames - cfg.frames_per_batch
-    return frames / sum(timing.values()), {k: v / frames * 1000 for k, v in timing.items()} | {
-        "updates": result["final"]["updates"]}
+    return Trainer(cfg, log_metrics=log, on_batch=on_batch), timing, frames
+
+
+def interleaved_loops(algorithms: list[str], args) -> dict[str, tuple[float, dict]]:
+    """Runs the trainers batch by batch in turn (one thread each, one running at a time),
+    so that both see the same machine: this VM's speed drifts by up to 2x over seconds.
+    Each trainer times its own batches only."""
+    turn, done = [0], [False] * len(algorithms)
+    cond = threading.Condition()
+
+    def handover(me):
+        def on_batch(frames, metrics):
+            with cond:
+                turn[0] = (me + 1) % len(algorithms)
+                cond.notify_all()
+                cond.wait_for(lambda: turn[0] == me or all(done[i] for i in range(len(done)) if i != me))
+        return on_batch
+
+    trainers = [make_trainer(a, args, handover(i)) for i, a in enumerate(algorithms)]
+    results: dict[int, dict] = {}
+    threads_per_op = torch.get_num_threads()
+
+    def work(i):
+        torch.set_num_threads(threads_per_op)  # OpenMP's setting is per thread
+        with cond:
+            cond.wait_for(lambda: turn[0] == i)
+        trainer = trainers[i][0]
+        try:
+            results[i] = trainer.run()
+        finally:
+            trainer.close()
+            with cond:
+                done[i] = True
+                turn[0] = (i + 1) % len(algorithms)
+                cond.notify_all()
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(len(algorithms))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    out = {}
+    for i, algorithm in enumerate(algorithms):
+        _, timing, frames = trainers[i]
+        out[algorithm] = (frames / sum(timing.values()),
+                          {k: v / frames * 1000 for k, v in timing.items()} | {"updates": results[i]["final"]["updates"]})
+    return out
 
 
 def main() -> None:
@@ -56,8 +99,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = []
-    for algorithm in ("sac", "has"):
-        fps, t = loop_fps(algorithm, args)
+    for algorithm, (fps, t) in interleaved_loops(["sac", "has"], args).items():
         rows.append([algorithm, fps, t["collect"], t["process"], t["update"], str(t["updates"])])
     rows.append(["has / sac", rows[1][1] / rows[0][1], "", "", "", ""])
     print(f"{args.task}, {args.frames} env steps, {args.envs} env(s), {args.upf} low-level/SAC updates "

@@ -134,18 +134,20 @@ class OptionScheduler(Transform):
         length = tensordict.get(keys.option_length)
         reward = next_tensordict.get(keys.reward)
 
-        option = option.to(prev_option.dtype)
-        next_steps = (steps + 1) % self.k
-        changed = (option != prev_option).any(-1, keepdim=True) | (length == 0)
+        # Few ops on purpose: on tensors this small each costs its dispatch (10-20 us here)
+        if option.dtype != prev_option.dtype:
+            option = option.to(prev_option.dtype)
+        if reward.dtype != segment_reward.dtype:
+            reward = reward.to(segment_reward.dtype)
+        next_steps = steps.add(1).remainder_(self.k)
+        changed = (option != prev_option).any(-1, keepdim=True)
         next_tensordict.set(keys.prev_option, option)
         next_tensordict.set(keys.steps_since_decision, next_steps)
         next_tensordict.set(keys.is_decision, next_steps == 0)
-        next_tensordict.set(
-            keys.segment_reward,
-            torch.where(is_decision, torch.zeros_like(segment_reward), segment_reward)
-            + reward.to(segment_reward.dtype),
-        )
-        next_tensordict.set(keys.option_length, torch.where(changed, 1, length + 1))
+        next_tensordict.set(keys.segment_reward, segment_reward.masked_fill(is_decision, 0.0).add_(reward))
+        # an option starts (length 1) where it changed; after a reset length is 0, and
+        # 0 + 1 is that start's 1 whether or not the option differs from the zeros
+        next_tensordict.set(keys.option_length, length.add(1).masked_fill_(changed, 1))
         return next_tensordict
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
