@@ -140,3 +140,58 @@ def test_bad_dims_raise(discrete):
         make_option_policy(0, OPT_DIM, discrete=discrete, hidden=(8,))
     with pytest.raises(ValueError, match="option_dim"):
         make_option_policy(OBS_DIM, -1, discrete=discrete, hidden=(8,))
+
+
+# --- DecisionGate: pi_O only where a decision is made -----------------------------------
+def _gate_input(batch: int, decision: list[bool], init: list[bool] | None = None) -> TensorDict:
+    g = torch.Generator().manual_seed(3)
+    return TensorDict({
+        "observation": torch.randn(batch, 4, generator=g),
+        "prev_option": torch.rand(batch, 3, generator=g) * 2 - 1,
+        "is_decision": torch.tensor(decision).reshape(batch, 1),
+        "is_init": torch.tensor(init or [False] * batch).reshape(batch, 1),
+    }, [batch])
+
+
+def test_decision_gate_skips_the_policy_between_decisions():
+    from torchrl_has.modules import DecisionGate
+
+    gate = DecisionGate(make_option_policy(4, 3, in_key="observation"))
+    gate(_gate_input(2, [True, True]))  # a real call first (it learns the output shapes)
+    td = _gate_input(2, [False, False])
+    state = torch.get_rng_state()
+    with set_exploration_type(ExplorationType.RANDOM):  # pi_O samples when it runs
+        out = gate(td.clone())
+    assert torch.equal(torch.get_rng_state(), state)  # pi_O drew nothing: it did not run
+    assert torch.equal(out["option_estimate"], td["prev_option"])
+    assert out["option_estimate"].data_ptr() != td["prev_option"].data_ptr()  # a copy
+    assert out["option_estimate_log_prob"].shape == (2,) and not out["option_estimate_log_prob"].any()
+    assert out["loc"].shape == out["scale"].shape == (2, 3)
+
+
+@pytest.mark.parametrize("decision,init", [([True, False], [False, False]), ([False, False], [False, True])])
+def test_decision_gate_runs_the_whole_batch_when_any_row_decides(decision, init):
+    from torchrl_has.modules import DecisionGate
+
+    policy = make_option_policy(4, 3, in_key="observation")
+    gate = DecisionGate(policy)
+    gate(_gate_input(2, [True, True]))
+    with set_exploration_type(ExplorationType.RANDOM):
+        torch.manual_seed(0)
+        gated = gate(_gate_input(2, decision, init))
+        torch.manual_seed(0)
+        plain = policy(_gate_input(2, decision, init))
+    for key in gate.out_keys:
+        assert torch.equal(gated[key], plain[key]), key
+
+
+def test_decision_gate_runs_its_first_call_and_refuses_a_module_without_the_estimate():
+    from torchrl_has.modules import DecisionGate
+
+    gate = DecisionGate(make_option_policy(4, 3, in_key="observation"))
+    state = torch.get_rng_state()
+    with set_exploration_type(ExplorationType.RANDOM):
+        gate(_gate_input(2, [False, False]))  # nothing to copy the output shapes from yet
+    assert not torch.equal(torch.get_rng_state(), state)
+    with pytest.raises(ValueError, match="does not write"):
+        DecisionGate(make_option_policy(4, 3, in_key="observation", out_key="o"))

@@ -4,7 +4,8 @@
 for users who want HAS as a whole; every part stays a plain TorchRL module that can be
 taken into another graph. The acting policy is one ``TensorDictSequential``
 
-    observation norm -> option policy pi_O -> termination -> intra-option policy pi_o
+    observation norm -> option policy pi_O (run at decision steps only) -> termination
+    -> intra-option policy pi_o
 
 so any TorchRL collector, multi-process ones included, carries all the weights (the
 termination's view of the high-level critic and its training-step counter among them).
@@ -23,6 +24,7 @@ from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from torchrl_has import _keys
 from torchrl_has.modules import (
+    DecisionGate,
     HASTermination,
     IntrinsicReward,
     ObservationNorm,
@@ -148,7 +150,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         >>> agent = HASAgent(HASConfig(option_dim=3), obs_dim=4, state_dim=2,
         ...                  action_spec=Bounded(-1.0, 1.0, shape=(2,)))
         >>> [type(m).__name__ for m in agent.policy.module]
-        ['ObservationNorm', 'ProbabilisticActor', 'HASTermination', 'ProbabilisticActor']
+        ['ObservationNorm', 'DecisionGate', 'HASTermination', 'ProbabilisticActor']
     """
 
     def __init__(
@@ -234,7 +236,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         _ = self.high_loss.target_entropy, self.low_loss.target_entropy
         self.builder = TransitionBuilder(config.k, segment_goals=segment_goals)
         self.policy = TensorDictSequential(
-            self.obs_norm, self.option_policy, self.termination, self.intra_policy
+            self.obs_norm, DecisionGate(self.option_policy), self.termination, self.intra_policy
         )
         updater = ForeachSoftUpdate if fast_losses else SoftUpdate
         self.target_updaters = {

@@ -1,7 +1,7 @@
 from torchrl_has.modules.discriminator import INPUT_FORMS, IntrinsicReward, OptionDiscriminator
 from torchrl_has.modules.intra_option import make_critic, make_discrete_critic, make_intra_option_policy
 from torchrl_has.modules.normalization import ObservationNorm, RunningNorm
-from torchrl_has.modules.option_policy import make_option_policy, option_spec
+from torchrl_has.modules.option_policy import DecisionGate, make_option_policy, option_spec
 from torchrl_has.modules.termination import (
     MODES,
     HASTermination,
@@ -11,6 +11,7 @@ from torchrl_has.modules.termination import (
 )
 
 __all__ = [
+    "DecisionGate",
     "INPUT_FORMS",
     "MODES",
     "HASTermination",

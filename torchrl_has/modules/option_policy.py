@@ -11,7 +11,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, OneHot
 from torchrl.modules import OneHotCategorical, ProbabilisticActor, TanhNormal
@@ -100,3 +101,71 @@ def _log_prob_key(key: NestedKey) -> NestedKey:
     if isinstance(key, tuple):
         return (*key[:-1], key[-1] + "_log_prob")
     return key + "_log_prob"
+
+
+class DecisionGate(TensorDictModuleBase):
+    """Runs the option policy only at steps where some row makes a scheduling decision.
+
+    Between decisions the termination keeps o- whatever pi_O proposes, so sampling pi_O
+    there (2 steps in 3 with k = 3) only costs time. When no row of the batch is a
+    decision (or an episode's first step), the wrapped module is not run and its outputs
+    are written as placeholders: the option estimate is a copy of ``prev_option``, every
+    other output (log-probability, distribution parameters) is zeros. No learner reads
+    them: the transitions take the activated option, and at a decision the policy runs.
+    When any row decides, the whole batch goes through the policy.
+
+    Args:
+        module: the option policy (``make_option_policy``).
+        estimate_key: the module's option output.
+        prev_option_key, is_decision_key, is_init_key: the scheduler's and
+            ``InitTracker``'s keys.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> gate = DecisionGate(make_option_policy(4, 3, in_key="observation"))
+        >>> td = TensorDict({"observation": torch.randn(2, 4), "prev_option": torch.zeros(2, 3),
+        ...                  "is_decision": torch.zeros(2, 1, dtype=torch.bool),
+        ...                  "is_init": torch.zeros(2, 1, dtype=torch.bool)}, [2])
+        >>> gate(td)["option_estimate"].abs().sum().item()  # no decision: prev_option, pi_O not run
+        0.0
+    """
+
+    def __init__(
+        self,
+        module: TensorDictModuleBase,
+        *,
+        estimate_key: NestedKey = _keys.OPTION_ESTIMATE,
+        prev_option_key: NestedKey = _keys.PREV_OPTION,
+        is_decision_key: NestedKey = _keys.IS_DECISION,
+        is_init_key: NestedKey = _keys.IS_INIT,
+    ) -> None:
+        super().__init__()
+        if estimate_key not in module.out_keys:
+            raise ValueError(f"the gated module does not write {estimate_key!r} (its out_keys: {module.out_keys})")
+        self.module = module
+        self.estimate_key = estimate_key
+        self.prev_option_key = prev_option_key
+        self.is_decision_key = is_decision_key
+        self.is_init_key = is_init_key
+        self.in_keys = list(dict.fromkeys([*module.in_keys, prev_option_key, is_decision_key, is_init_key]))
+        self.out_keys = list(module.out_keys)
+        self._outputs: dict | None = None  # trailing shape and dtype of each output, from a real call
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        is_decision = tensordict.get(self.is_decision_key, None)
+        is_init = tensordict.get(self.is_init_key, None)
+        if self._outputs is None or is_decision is None or is_init is None or is_decision.any() or is_init.any():
+            out = self.module(tensordict)
+            if self._outputs is None:
+                n = out.batch_dims
+                self._outputs = {key: (out.get(key).shape[n:], out.get(key).dtype) for key in self.out_keys}
+            return out
+        batch = tensordict.batch_size
+        for key, (shape, dtype) in self._outputs.items():
+            if key == self.estimate_key:
+                value = tensordict.get(self.prev_option_key).to(dtype, copy=True)
+            else:
+                value = torch.zeros((*batch, *shape), dtype=dtype, device=tensordict.device)
+            tensordict.set(key, value)
+        return tensordict
