@@ -499,7 +499,13 @@ def test_from_loss_uses_online_twin_critics():
     td = TensorDict({"observation_norm": s, "option": o}, [5])
     heads = call_heads(loss.qvalue_network, loss.qvalue_network_params, td)["state_action_value"]
     assert heads.shape[0] == 2
+    # a ReLU-MLP critic takes the one-pass path (stacked_mlp), checked here against vmap
+    assert term._stacked_layers() is not None
     torch.testing.assert_close(term.q_value(s, o), heads.min(0).values)
+    # o+ and o- stacked in front, as forward() calls it
+    both = term.q_value(torch.stack([s, s]), torch.stack([o, -o]))
+    torch.testing.assert_close(both[1], call_heads(loss.qvalue_network, loss.qvalue_network_params,
+                               TensorDict({"observation_norm": s, "option": -o}, [5]))["state_action_value"].min(0).values)
     # in-place change of the loss's parameters (what an optimizer step does) is seen
     with torch.no_grad():
         for key, p in loss.qvalue_network_params.items(True, True):

@@ -42,3 +42,35 @@ def check_positive_int(name: str, value: int, minimum: int = 1) -> int:
     if isinstance(value, bool) or int(value) != value or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def stacked_linear_layers(params) -> list[tuple[torch.Tensor, torch.Tensor]] | None:
+    """The (weight, bias) pairs of an MLP's stacked parameters (e.g. a TorchRL loss's twin
+    critic params, weights [heads, out, in]), in layer order; ``None`` if they are not all
+    Linear weights and biases."""
+    flat = params.flatten_keys(".")
+    names = sorted({k.rsplit(".", 1)[0] for k in flat.keys()}, key=lambda n: int(n.rsplit(".", 1)[-1]))
+    if set(flat.keys()) != {f"{n}.{p}" for n in names for p in ("weight", "bias")}:
+        return None
+    return [(flat.get(f"{n}.weight"), flat.get(f"{n}.bias")) for n in names]
+
+
+def stacked_mlp(layers: list[tuple[torch.Tensor, torch.Tensor]], x: torch.Tensor) -> torch.Tensor:
+    """A ReLU MLP of every head at once on ``x`` ([..., in]) -> [heads, ..., out]: one
+    batched matmul per layer over the stacked parameters."""
+    heads = layers[0][0].shape[0]
+    lead = x.shape[:-1]
+    h = x.reshape(1, -1, x.shape[-1]).expand(heads, -1, -1)
+    for i, (w, b) in enumerate(layers):
+        h = torch.baddbmm(b.unsqueeze(-2), h, w.transpose(-1, -2))
+        if i < len(layers) - 1:
+            h = torch.relu_(h)  # the matmul's backward does not need its output
+    return h.reshape(heads, *lead, h.shape[-1])
+
+
+def is_relu_mlp(module: nn.Module) -> bool:
+    """Whether ``module`` is a plain stack of Linear layers with ReLU between them."""
+    layers = list(module.children()) if isinstance(module, nn.Sequential) else []
+    if not layers or not all(isinstance(m, nn.Linear) for m in layers[::2]):
+        return False
+    return all(type(m) is nn.ReLU for m in layers[1::2]) and isinstance(layers[-1], nn.Linear)

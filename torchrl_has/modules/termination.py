@@ -31,7 +31,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_has import _keys
-from torchrl_has.modules._nets import check_positive_int, mlp
+from torchrl_has.modules._nets import check_positive_int, is_relu_mlp, mlp, stacked_linear_layers, stacked_mlp
 
 MODES = ("adaptive", "always", "learned")
 _EVAL_TYPES = (ExplorationType.DETERMINISTIC, ExplorationType.MODE, ExplorationType.MEAN)
@@ -217,9 +217,27 @@ class HASTermination(TensorDictModuleBase):
         return self.incentive_sign * size
 
     # --- acting ------------------------------------------------------------------------------------
+    def _stacked_layers(self):
+        """The twin critics' stacked (weight, bias) layers where the critic is a ReLU MLP
+        over ``cat(observation, option)``, for one batched pass; else ``None`` (vmap)."""
+        k = self.tensor_keys
+        critic = self.critic
+        if self.critic_params is None or list(critic.in_keys) != [k.observation, k.critic_option]:
+            return None
+        if not is_relu_mlp(getattr(critic, "module", None)):
+            return None
+        if getattr(self, "_layers_of", None) is not self.critic_params:
+            # cached: the leaves are the loss's parameters, changed in place by the optimiser
+            self.__dict__["_layers_cache"] = stacked_linear_layers(self.critic_params)
+            self.__dict__["_layers_of"] = self.critic_params  # not a submodule: no state_dict entry
+        return self._layers_cache
+
     def q_value(self, observation: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
         """min over heads of Q(s, o), shape [..., 1]."""
         k = self.tensor_keys
+        layers = self._stacked_layers()
+        if layers is not None:
+            return stacked_mlp(layers, torch.cat([observation, option], -1)).min(0)[0]
         td = TensorDict(
             {k.observation: observation, k.critic_option: option},
             batch_size=observation.shape[:-1],

@@ -33,6 +33,7 @@ from torchrl.modules.distributions import TanhNormal
 from torchrl.objectives import SoftUpdate
 from torchrl.objectives.sac import compute_rsample_log_prob
 
+from torchrl_has.modules._nets import is_relu_mlp, stacked_linear_layers, stacked_mlp
 from torchrl_has.objectives.high_level import HighLevelSACLoss
 from torchrl_has.objectives.low_level import LowLevelSACLoss
 from torchrl_has.modules.termination import switch_probability
@@ -72,6 +73,8 @@ class FastSACLoss:
         self.dist_class = dist_module.distribution_class
         self.dist_kwargs = dict(dist_module.distribution_kwargs)
         self._bounds = self._tanh_normal_bounds()
+        if not is_relu_mlp(loss.qvalue_network.module):
+            raise ValueError("FastSACLoss reproduces critics that are ReLU MLPs (make_critic) only")
         self.online = self._layers(loss.qvalue_network_params)
         self.target = self._layers(loss.target_qvalue_network_params)
 
@@ -109,21 +112,10 @@ class FastSACLoss:
 
     @staticmethod
     def _layers(params) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        flat = params.flatten_keys(".")
-        names = sorted({k.rsplit(".", 1)[0] for k in flat.keys()}, key=lambda n: int(n.rsplit(".", 1)[-1]))
-        if any(set(flat.keys()) - {f"{n}.{p}" for n in names for p in ("weight", "bias")}):
+        layers = stacked_linear_layers(params)
+        if layers is None:
             raise ValueError("FastSACLoss reads critics of Linear layers (weight and bias) only")
-        return [(flat.get(f"{n}.weight"), flat.get(f"{n}.bias")) for n in names]
-
-    @staticmethod
-    def _critic(layers, x: torch.Tensor) -> torch.Tensor:
-        """Every head on ``x`` ([B, in]) -> [heads, B, 1]."""
-        x = x.expand(layers[0][0].shape[0], *x.shape)
-        for i, (w, b) in enumerate(layers):
-            x = torch.baddbmm(b.unsqueeze(-2), x, w.transpose(-1, -2))
-            if i < len(layers) - 1:
-                x = F.relu_(x)  # the matmul's backward does not need its output
-        return x
+        return layers
 
     def _critic_input(self, td: TensorDictBase, prefix: tuple, action: torch.Tensor | None = None) -> torch.Tensor:
         parts = self._get(td, prefix, self.critic_keys)
@@ -148,23 +140,23 @@ class FastSACLoss:
                 # Eq. 6: Q'(s', o+) and Q'(s', o_t), one pass
                 x_plus = self._critic_input(td, nxt, next_action)
                 x_prev = self._critic_input(td, nxt, td.get(self.action_key))
-                q = self._critic(target_layers, torch.cat([x_plus, x_prev], 0)).min(0)[0]
+                q = stacked_mlp(target_layers, torch.cat([x_plus, x_prev], 0)).min(0)[0]
                 q_plus, q_prev = q.chunk(2, 0)
                 beta = switch_probability(q_plus, q_prev, loss.temperature)
                 next_value = (1 - beta) * q_prev + beta * (q_plus - alpha * next_log_prob)
             else:
-                q = self._critic(target_layers, self._critic_input(td, nxt, next_action))
+                q = stacked_mlp(target_layers, self._critic_input(td, nxt, next_action))
                 next_value = (q - alpha * next_log_prob).min(0)[0]
             not_terminated = (~td.get(self.terminated_key)).int()
             target = td.get(self.reward_key) + loss.value_estimator.gamma * not_terminated * next_value
             target = target.squeeze(-1)
 
-        pred = self._critic(online, self._critic_input(td, ())).squeeze(-1)
+        pred = stacked_mlp(online, self._critic_input(td, ())).squeeze(-1)
         loss_qvalue = F.smooth_l1_loss(pred, target.expand_as(pred), reduction="none").sum(0).mean()
 
         action, log_prob = self._sample(self._get(td, (), self.actor_keys))
         detached = [(w.detach(), b.detach()) for w, b in online]
-        q_new = self._critic(detached, self._critic_input(td, (), action)).min(0)[0].squeeze(-1)
+        q_new = stacked_mlp(detached, self._critic_input(td, (), action)).min(0)[0].squeeze(-1)
         loss_actor = (alpha * log_prob - q_new).mean()
         loss_alpha = (-loss.log_alpha * (log_prob.detach() + loss.target_entropy)).mean()
         return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
