@@ -2,7 +2,8 @@
 
     python benchmarks/bench_env.py [--task FetchPush] [--steps 200] [--rounds 9]
 
-Each row steps the same task with random actions; the scheduler's overhead is the ratio
+Each row steps the same task with random actions (and random options, which only the
+scheduler reads); the scheduler's overhead is the ratio
 of the stack with and without the OptionScheduler. The cases run interleaved, round after
 round (this machine's speed drifts), and each row is its median round.
 """
@@ -44,7 +45,15 @@ def stack(task: str, steps: int, num_envs: int, scheduler: bool):
     if scheduler:
         env.append_transform(OptionScheduler(6, 3))
     n = max(steps // num_envs, 1)
-    return lambda: env.rollout(n, break_when_any_done=False)
+    action_spec = env.full_action_spec["action"]
+
+    def policy(td):
+        # the same random action and option with and without the scheduler, so the rows
+        # differ by the transform alone (a spec's rand() would also sample the option)
+        td.set("action", action_spec.rand())
+        return td.set("option", torch.rand(*td.batch_size, 6) * 2 - 1)
+
+    return lambda: env.rollout(n, policy, break_when_any_done=False)
 
 
 def main() -> None:

@@ -292,6 +292,19 @@ def test_non_decision_step_keeps_previous_option(mode):
     torch.testing.assert_close(td["option"], td["prev_option"])
 
 
+@pytest.mark.parametrize("mode", ["adaptive", "always"])
+def test_a_step_without_decisions_draws_nothing_and_writes_what_a_decision_step_does(mode):
+    term = HASTermination(mode, critic=linear_critic(GAP_CRITIC_W), total_steps=T)
+    decided = term(gap_td(0.3, batch=5))
+    state = torch.get_rng_state()
+    td = term(gap_td(0.3, batch=5, decision=False))
+    assert torch.equal(torch.get_rng_state(), state)
+    assert torch.all(td["beta"] == 0.0) and not td["switch"].any()
+    assert td["option"].data_ptr() != td["prev_option"].data_ptr()  # a new tensor, as torch.where gives
+    for key in ("option", "switch", "beta"):
+        assert (td[key].shape, td[key].dtype) == (decided[key].shape, decided[key].dtype), key
+
+
 def test_decision_with_beta_one_switches_and_beta_zero_keeps():
     torch.manual_seed(3)
     term = HASTermination(critic=linear_critic(GAP_CRITIC_W), eta=0.0, total_steps=T)

@@ -246,14 +246,21 @@ class HASTermination(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         k = self.tensor_keys
-        missing = [key for key in self.in_keys if key not in tensordict.keys(True)]
+        values = [tensordict.get(key, None) for key in self.in_keys]
+        missing = [key for key, value in zip(self.in_keys, values) if value is None]
         if missing:
             hint = " (add torchrl.envs.InitTracker() to the env)" if k.is_init in missing else ""
             raise KeyError(f"HASTermination needs keys {missing} in the tensordict{hint}")
-        prev = tensordict.get(k.prev_option)
-        estimate = tensordict.get(k.option_estimate).to(prev.dtype)
-        is_decision = tensordict.get(k.is_decision)
-        is_init = tensordict.get(k.is_init)
+        _, estimate, prev, is_decision, is_init = values
+        if not (is_decision.any() or is_init.any()):
+            # no row decides: every row keeps o- with beta 0 (2 steps in 3 with k = 3);
+            # what the general path below gives, without its ops or its random draw
+            beta = torch.zeros(is_decision.shape, dtype=prev.dtype, device=prev.device)
+            tensordict.set(k.option, prev.clone())
+            tensordict.set(k.switch, torch.zeros(is_decision.shape, dtype=torch.bool, device=prev.device))
+            tensordict.set(k.beta, beta)
+            return tensordict
+        estimate = estimate.to(prev.dtype)
         with torch.no_grad():
             if self.mode == "always":
                 beta = torch.ones_like(is_decision, dtype=prev.dtype)
