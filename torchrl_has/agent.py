@@ -278,6 +278,18 @@ class HASAgent(OptimizersMixin, nn.Module):
         """Learner name -> the replay buffer it samples from."""
         return {"low": "low", "high": "high", "discriminator": "low"}
 
+    def sample_keys(self) -> dict[str, list]:
+        """Replay buffer -> the stored keys its learners read: the losses' inputs, and the
+        raw inputs of the observation norm and the intrinsic reward (which a sampled batch
+        gets computed from them). A batch of these keys updates every learner."""
+        norm = [key for k in self.obs_norm.in_keys
+                for key in (k, ("next", k) if isinstance(k, str) else ("next", *k))]
+        low = [*self.low_loss.in_keys, *self.intrinsic_reward.in_keys, *self.discriminator_loss.in_keys]
+        high = list(self.high_loss.in_keys)
+        if self.termination_loss is not None:
+            high += self.termination_loss.in_keys
+        return {"low": list(dict.fromkeys([*norm, *low])), "high": list(dict.fromkeys([*norm, *high]))}
+
     def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
         """One update of learner ``name`` on a sampled batch."""
         return getattr(self, f"update_{name}")(batch)

@@ -40,7 +40,7 @@ from torchrl.envs import FrameSkipTransform
 
 from torchrl_has import _keys
 from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
-from torchrl_has.data import GoalRelabelBuffer, her_ratio, option_run_lengths, switch_rate
+from torchrl_has.data import GoalRelabelBuffer, KeySelectingStorage, her_ratio, option_run_lengths, switch_rate
 from torchrl_has.envs import GoalReward, PointMassEnv, make_env
 from torchrl_has.evaluation import evaluate
 from torchrl_has.flat import FlatSACAgent, SACConfig
@@ -248,13 +248,20 @@ def make_agent(env, config: HASConfig | TrainConfig):
                     action_spec=action_spec, segment_goals=segment_goals)
 
 
-def make_buffer(cfg: TrainConfig, name: str) -> TensorDictReplayBuffer:
-    """The replay buffer of learner stream ``name`` (``"sac"``, ``"low"`` or ``"high"``)."""
+def make_buffer(cfg: TrainConfig, name: str, read_keys=None) -> TensorDictReplayBuffer:
+    """The replay buffer of learner stream ``name`` (``"sac"``, ``"low"`` or ``"high"``).
+
+    ``read_keys``: the keys its learners read (``HASAgent.sample_keys``); sampling then
+    gathers only those (:class:`~torchrl_has.data.KeySelectingStorage`). Relabelling
+    buffers read everything (the relabelling needs the goals).
+    """
     capacity = {"low": cfg.buffer_size, "sac": cfg.buffer_size,
                 "high": max(cfg.buffer_size // cfg.agent.k, cfg.batch_size)}[name]
-    storage = LazyTensorStorage(capacity)
     her = cfg.her
-    if her.enabled and (name in ("sac", "high") or (name == "low" and her.low_level)):
+    relabel = her.enabled and (name in ("sac", "high") or (name == "low" and her.low_level))
+    storage = LazyTensorStorage(capacity) if relabel or read_keys is None else KeySelectingStorage(
+        capacity, read_keys=read_keys)
+    if relabel:
         return GoalRelabelBuffer(
             GoalReward(cfg.task), her_ratio=her.share, strategy=her.strategy,
             segment=name == "high", storage=storage, batch_size=cfg.batch_size,
@@ -337,8 +344,10 @@ class Trainer:
             self.env, self.agent.policy,
             frames_per_batch=cfg.collector_frames_per_batch, total_frames=-1,
         )
+        read_keys = self.agent.sample_keys() if hasattr(self.agent, "sample_keys") else {}
         self.buffers = {
-            name: make_buffer(cfg, name) for name in sorted(set(self.agent.learners().values()))
+            name: make_buffer(cfg, name, read_keys.get(name))
+            for name in sorted(set(self.agent.learners().values()))
         }
         per_frame = {"low": cfg.low_updates_per_frame, "sac": cfg.low_updates_per_frame,
                      "high": cfg.high_updates_per_frame,

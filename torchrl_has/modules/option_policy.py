@@ -124,10 +124,12 @@ class DecisionGate(TensorDictModuleBase):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> gate = DecisionGate(make_option_policy(4, 3, in_key="observation"))
-        >>> td = TensorDict({"observation": torch.randn(2, 4), "prev_option": torch.zeros(2, 3),
-        ...                  "is_decision": torch.zeros(2, 1, dtype=torch.bool),
-        ...                  "is_init": torch.zeros(2, 1, dtype=torch.bool)}, [2])
-        >>> gate(td)["option_estimate"].abs().sum().item()  # no decision: prev_option, pi_O not run
+        >>> def step(decision):
+        ...     return TensorDict({"observation": torch.randn(2, 4), "prev_option": torch.zeros(2, 3),
+        ...                        "is_decision": torch.full((2, 1), decision),
+        ...                        "is_init": torch.zeros(2, 1, dtype=torch.bool)}, [2])
+        >>> _ = gate(step(True))  # a decision: pi_O runs
+        >>> gate(step(False))["option_estimate"].abs().sum().item()  # none: prev_option, pi_O not run
         0.0
     """
 
