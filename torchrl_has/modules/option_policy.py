@@ -164,10 +164,11 @@ class DecisionGate(TensorDictModuleBase):
                 self._outputs = {key: (out.get(key).shape[n:], out.get(key).dtype) for key in self.out_keys}
             return out
         batch = tensordict.batch_size
+        prev = tensordict.get(self.prev_option_key)
         for key, (shape, dtype) in self._outputs.items():
             if key == self.estimate_key:
-                value = tensordict.get(self.prev_option_key).to(dtype, copy=True)
+                value = prev.to(dtype, copy=True)
             else:
-                value = torch.zeros((*batch, *shape), dtype=dtype, device=tensordict.device)
+                value = torch.zeros((*batch, *shape), dtype=dtype, device=prev.device)
             tensordict.set(key, value)
         return tensordict

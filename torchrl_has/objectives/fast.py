@@ -14,12 +14,12 @@ its optimiser, target updater and checkpoints are unchanged):
   the pre-tanh value minus the tanh's and the bounds' log-Jacobians), term for term;
 - the parameters are read once, at construction: they are the loss's own tensors, which
   the optimiser, the target updater and ``load_state_dict`` change in place;
-- activations are computed in place where autograd needs only their result.
+- activations are computed in place where autograd needs only their result;
 - the target: TD(0) with SAC's V(s') (low level) or the Eq. 6 V(s') (high level), where
   Q(s', o+) and Q(s', o_t) share one pass.
 
 ``tests/test_fast_loss.py`` checks that the losses and every gradient equal the reference
-path's on the same batch and seed.
+path's on the same batch and seed (also with clamped actions and with non-unit bounds).
 """
 
 from __future__ import annotations
@@ -100,12 +100,12 @@ class FastSACLoss:
         if self._bounds is None:
             return compute_rsample_log_prob(self.dist_class(loc, scale, **self.dist_kwargs))
         # TanhNormal.rsample_and_log_prob, written out
-        u = loc + torch.empty(loc.shape, dtype=loc.dtype).normal_() * scale
+        u = loc + torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_() * scale
         action = _SafeTanh.apply(u)
         log_prob = (-((u - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI).sum(-1)
         log_det = 2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))
         if self._bounds:
-            shift, half, log_half = self._bounds
+            shift, half, log_half = (t.to(loc.device, loc.dtype) for t in self._bounds)
             action = shift + half * action
             log_det = log_det + log_half.expand(u.shape)
         return action, log_prob - log_det.sum(-1)
