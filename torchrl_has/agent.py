@@ -141,9 +141,11 @@ class HASAgent(OptimizersMixin, nn.Module):
         segment_goals: the high-level transitions carry their segment's achieved goals,
             for hindsight relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`).
         fast_losses: compute the continuous SAC losses with
-            :class:`~torchrl_has.objectives.fast.FastSACLoss` (the same losses and
-            gradients as the TorchRL loss modules, about 1.3x as fast on this CPU);
-            ``False``: call the loss modules (the reference path).
+            :class:`~torchrl_has.objectives.fast.FastSACLoss` and update the targets
+            with :class:`~torchrl_has.objectives.fast.ForeachSoftUpdate` (the same
+            losses, gradients and targets as the TorchRL modules; each SAC update about
+            1.4-1.5x the stock ``SACLoss`` update's speed on this CPU); ``False``: the
+            loss modules and ``SoftUpdate`` (the reference path).
 
     Example:
         >>> from torchrl.data import Bounded
