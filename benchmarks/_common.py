@@ -18,19 +18,6 @@ def machine() -> str:
             f"torch {torch.__version__}, {torch.get_num_threads()} thread(s)")
 
 
-def rate(fn: Callable[[], object], n: int, warmup: int = 3, repeats: int = 3) -> float:
-    """Calls per second of ``fn``: best of ``repeats`` timings of ``n`` calls (after warm-up)."""
-    for _ in range(warmup):
-        fn()
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, time.perf_counter() - t0)
-    return n / best
-
-
 def interleaved_rates(cases: dict[str, Callable[[], object]], n: int, rounds: int = 5,
                       warmup: int = 3) -> dict[str, float]:
     """Calls per second of each case: the median over ``rounds`` rounds, each timing ``n``

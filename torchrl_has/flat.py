@@ -102,6 +102,10 @@ class FlatSACAgent(OptimizersMixin, nn.Module):
         """Learner name -> the buffer it samples from."""
         return {"sac": "sac"}
 
+    def sample_keys(self) -> dict[str, list]:
+        """No key selection: the flat baseline samples as stock TorchRL does."""
+        return {}
+
     def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
         self.obs_norm(batch)
         out = self.loss(batch)

@@ -344,7 +344,7 @@ class Trainer:
             self.env, self.agent.policy,
             frames_per_batch=cfg.collector_frames_per_batch, total_frames=-1,
         )
-        read_keys = self.agent.sample_keys() if hasattr(self.agent, "sample_keys") else {}
+        read_keys = self.agent.sample_keys()
         self.buffers = {
             name: make_buffer(cfg, name, read_keys.get(name))
             for name in sorted(set(self.agent.learners().values()))

@@ -80,8 +80,8 @@ class FastSACLoss:
 
     def _tanh_normal_bounds(self):
         """``None``: the distribution is not written out (any other class or setting is
-        sampled through its own class); else the affine map of ``[-1, 1]`` to the bounds,
-        ``None`` for the identity."""
+        sampled through its own class); else the affine map of ``[-1, 1]`` to the bounds
+        (shift, half-width, log half-width), ``()`` for the identity."""
         kwargs = dict(self.dist_kwargs)
         low, high = kwargs.pop("low", -1.0), kwargs.pop("high", 1.0)
         if self.dist_class is not TanhNormal or kwargs.get("tanh_loc", False) or not kwargs.get("safe_tanh", True):
@@ -195,7 +195,8 @@ class ForeachSoftUpdate(SoftUpdate):
 class _SafeTanh(torch.autograd.Function):
     """TorchRL's ``safetanh_noeps`` (tanh clamped off +-1, gradient from the clamped
     output), as a classic autograd Function: the same forward and backward, without the
-    signature binding that a Function with ``setup_context`` runs on every call (~0.2 ms)."""
+    signature binding that a Function with ``setup_context`` runs on every call (25 against
+    62 us a call on a [256, 4] batch here)."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor) -> torch.Tensor:
