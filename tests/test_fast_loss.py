@@ -43,20 +43,29 @@ def _batch() -> TensorDict:
     }, [B])
 
 
-def _losses_and_grads(loss, compute, td):
+def _fast(loss, path: str) -> FastSACLoss:
+    fast = FastSACLoss(loss)
+    assert fast._manual is not None  # the library's networks get the hand-written gradients
+    if path == "autograd":
+        fast._manual = None  # the fallback for networks the hand-written gradients do not cover
+    return fast
+
+
+def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
     for p in loss.parameters():
         p.grad = None
     torch.manual_seed(123)
     out = compute(td.clone())
-    total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+    total = sum(w * out[k] for w, k in zip(weights, ("loss_actor", "loss_qvalue", "loss_alpha")) if w)
     total.backward()
     grads = {name: p.grad.clone() for name, p in loss.named_parameters() if p.grad is not None}
     return {k: out[k].detach().clone() for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha")}, grads
 
 
+@pytest.mark.parametrize("path", ["hand-written", "autograd"])
 @pytest.mark.parametrize("level", ["low", "high"])
 @pytest.mark.parametrize("case", ["default", "saturated", "bounds"])
-def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
+def test_fast_path_gives_the_reference_losses_and_gradients(level, case, path):
     # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
     # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian
     agent = _agent(-2.0, 0.5) if case == "bounds" else _agent()
@@ -67,7 +76,7 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
             last.weight.mul_(40.0)
     td = _batch()
     ref_out, ref_grads = _losses_and_grads(loss, loss, td)
-    fast_out, fast_grads = _losses_and_grads(loss, FastSACLoss(loss), td)
+    fast_out, fast_grads = _losses_and_grads(loss, _fast(loss, path), td)
     for key, value in ref_out.items():
         torch.testing.assert_close(fast_out[key], value, rtol=1e-5, atol=1e-6, msg=key)
     assert fast_grads.keys() == ref_grads.keys()
@@ -75,6 +84,48 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     for name, grad in ref_grads.items():
         assert grad.abs().sum() > 0, name
         torch.testing.assert_close(fast_grads[name], grad, rtol=1e-4, atol=1e-6, msg=name)
+
+
+@pytest.mark.parametrize("weights", [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (2.0, -0.5, 3.0)])
+def test_hand_written_gradients_follow_each_loss_and_its_weight(weights):
+    # a single loss's backward reaches only the parameters that loss trains, and a weighted
+    # sum scales each loss's gradients, as autograd through the reference does
+    agent = _agent()
+    loss = agent.low_loss
+    td = _batch()
+    _, ref_grads = _losses_and_grads(loss, loss, td, weights)
+    _, fast_grads = _losses_and_grads(loss, _fast(loss, "hand-written"), td, weights)
+    assert fast_grads.keys() == ref_grads.keys() and ref_grads
+    for name, grad in ref_grads.items():
+        torch.testing.assert_close(fast_grads[name], grad, rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_min_head_gradient_is_autograds_through_the_minimum():
+    from torchrl_has.modules._nets import stacked_mlp
+    from torchrl_has.objectives.fast import _min_head_input_grad, _mlp_forward
+
+    g = torch.Generator().manual_seed(3)
+    sizes = [(9, 5), (16, 9), (16, 16), (1, 16)]  # three hidden layers, three heads
+
+    def near(*shape):  # three heads near one network, so that each has the minimum somewhere
+        return torch.randn(*shape, generator=g) + 0.3 * torch.randn(3, *shape, generator=g)
+
+    layers = [(near(o, i) / i**0.5, near(o)) for o, i in sizes]
+    x = torch.randn(40, 5, generator=g)
+    layers_tied = [(w.clone(), b.clone()) for w, b in layers]
+    for w, b in layers_tied:  # heads 0 and 1 equal: ties go to the first minimum, as min's backward
+        w[1], b[1] = w[0], b[0]
+    chosen = []
+    for ls in (layers, layers_tied):
+        out, acts = _mlp_forward(ls, x)
+        head = out.min(0)[1].squeeze(-1)
+        chosen.append(set(head.tolist()))
+        xg = x.clone().requires_grad_(True)
+        (-0.25 * stacked_mlp(ls, xg).min(0)[0].sum()).backward()
+        got = _min_head_input_grad(ls, acts, head, -0.25, slice(1, 4))
+        torch.testing.assert_close(got, xg.grad[:, 1:4])
+    assert chosen[0] == {0, 1, 2}  # every head's path is exercised
+    assert 0 in chosen[1] and 1 not in chosen[1]
 
 
 def test_a_different_seed_changes_the_sampled_losses():
@@ -117,3 +168,21 @@ def test_foreach_soft_update_gives_the_targets_of_torchrl_soft_update():
         assert torch.equal(ta, tb)
     moved = _agent().low_loss.target_qvalue_network_params
     assert not all(torch.equal(t, m) for (t, _), m in zip(targets, moved.values(True, True)))
+
+
+def test_hand_written_losses_backpropagate_one_by_one_and_once_each():
+    # as the reference, whose three losses have separate graphs: one backward per loss
+    agent = _agent()
+    loss = agent.low_loss
+    td = _batch()
+    _, ref_grads = _losses_and_grads(loss, loss, td)
+    for p in loss.parameters():
+        p.grad = None
+    torch.manual_seed(123)
+    out = _fast(loss, "hand-written")(td.clone())
+    for key in ("loss_qvalue", "loss_actor", "loss_alpha"):
+        out[key].backward()
+    for name, p in loss.named_parameters():
+        torch.testing.assert_close(p.grad, ref_grads[name], rtol=1e-4, atol=1e-6, msg=name)
+    with pytest.raises(RuntimeError, match="backpropagated once"):
+        out["loss_actor"].backward()
