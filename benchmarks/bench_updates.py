@@ -1,5 +1,7 @@
 """Update speed: each HAS learner, one full HAS update step, TorchRL's stock SACLoss update
-and a plain-PyTorch SAC update of the same shapes, against the arithmetic bound.
+and a plain-PyTorch SAC update of the same shapes, against the arithmetic bound. The HAS
+levels run three ways: TorchRL's SACLoss (reference), FastSACLoss with autograd, and
+FastSACLoss with its hand-written gradients (the default).
 
     python benchmarks/bench_updates.py [--batch 256] [--n 10] [--rounds 9]
 
@@ -71,6 +73,8 @@ FLOPS = {
 }
 FLOPS["HAS low level, reference path (TorchRL SACLoss)"] = FLOPS["HAS low level (SAC on r_in)"]
 FLOPS["HAS high level, reference path"] = FLOPS["HAS high level (SAC, Eq. 6)"]
+FLOPS["HAS low level, fast path through autograd"] = FLOPS["HAS low level (SAC on r_in)"]
+FLOPS["HAS high level, fast path through autograd"] = FLOPS["HAS high level (SAC, Eq. 6)"]
 FLOPS["HAS full step (one of each)"] = lambda b: sum(
     FLOPS[k](b) for k in ("HAS low level (SAC on r_in)", "HAS high level (SAC, Eq. 6)", "HAS discriminator"))
 
@@ -166,10 +170,15 @@ def has_learners(b: int):
     agent = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
     reference = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)),
                          fast_losses=False)
+    autograd = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
+    for fast in (autograd._low_forward, autograd._high_forward):
+        fast._manual = None  # FastSACLoss's fallback: the same math, gradients from autograd
     low, high = low_batch(b), high_batch(b)
     fns = {
         "HAS low level, reference path (TorchRL SACLoss)": lambda: reference.update_low(low.clone()),
         "HAS high level, reference path": lambda: reference.update_high(high.clone()),
+        "HAS low level, fast path through autograd": lambda: autograd.update_low(low.clone()),
+        "HAS high level, fast path through autograd": lambda: autograd.update_high(high.clone()),
         "HAS low level (SAC on r_in)": lambda: agent.update_low(low.clone()),
         "HAS high level (SAC, Eq. 6)": lambda: agent.update_high(high.clone()),
         "HAS discriminator": lambda: agent.update_discriminator(low.clone()),
