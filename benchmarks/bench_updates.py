@@ -166,13 +166,14 @@ def has_learners(b: int):
     from torchrl.data import Bounded
 
     from torchrl_has.agent import HASAgent, HASConfig
+    from torchrl_has.objectives.fast import FastSACLoss
 
     agent = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
     reference = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)),
                          fast_losses=False)
     autograd = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
-    for fast in (autograd._low_forward, autograd._high_forward):
-        fast._manual = None  # FastSACLoss's fallback: the same math, gradients from autograd
+    autograd._low_forward = FastSACLoss(autograd.low_loss, hand_written_gradients=False)
+    autograd._high_forward = FastSACLoss(autograd.high_loss, hand_written_gradients=False)
     low, high = low_batch(b), high_batch(b)
     fns = {
         "HAS low level, reference path (TorchRL SACLoss)": lambda: reference.update_low(low.clone()),

@@ -44,10 +44,10 @@ def _batch() -> TensorDict:
 
 
 def _fast(loss, path: str) -> FastSACLoss:
-    fast = FastSACLoss(loss)
-    assert fast._manual is not None  # the library's networks get the hand-written gradients
-    if path == "autograd":
-        fast._manual = None  # the fallback for networks the hand-written gradients do not cover
+    assert FastSACLoss(loss).hand_written_gradients  # the library's networks get them by default
+    # "autograd": the path of networks the hand-written gradients do not cover
+    fast = FastSACLoss(loss, hand_written_gradients=path == "hand-written")
+    assert fast.hand_written_gradients == (path == "hand-written")
     return fast
 
 
@@ -186,3 +186,25 @@ def test_hand_written_losses_backpropagate_one_by_one_and_once_each():
         torch.testing.assert_close(p.grad, ref_grads[name], rtol=1e-4, atol=1e-6, msg=name)
     with pytest.raises(RuntimeError, match="backpropagated once"):
         out["loss_actor"].backward()
+
+
+def test_a_fixed_alpha_takes_the_autograd_path_and_keeps_the_reference_math():
+    # log_alpha is then a buffer, which the hand-written gradients do not cover
+    from torchrl.objectives import ValueEstimators
+
+    from torchrl_has.objectives import LowLevelSACLoss
+
+    agent = _agent()  # as HASAgent builds its low-level loss, with a fixed alpha
+    loss = LowLevelSACLoss(agent.intra_policy, agent.low_loss.qvalue_network, fixed_alpha=True,
+                           alpha_init=0.3, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
+    fast = FastSACLoss(loss)
+    assert not fast.hand_written_gradients
+    td = _batch()
+    ref_out, ref_grads = _losses_and_grads(loss, loss, td)
+    fast_out, fast_grads = _losses_and_grads(loss, fast, td)
+    for key, value in ref_out.items():
+        torch.testing.assert_close(fast_out[key], value, rtol=1e-5, atol=1e-6, msg=key)
+    assert fast_grads.keys() == ref_grads.keys() and ref_grads
+    for name, grad in ref_grads.items():
+        torch.testing.assert_close(fast_grads[name], grad, rtol=1e-4, atol=1e-6, msg=name)

@@ -59,6 +59,11 @@ class FastSACLoss:
         loss: a :class:`LowLevelSACLoss` or :class:`HighLevelSACLoss` built on this
             library's networks (``make_intra_option_policy`` / ``make_option_policy``
             actors, ``make_critic`` twin critics), with smooth-L1 critic loss and TD(0).
+        hand_written_gradients: use the hand-written gradients where they apply (see the
+            module's docstring); ``False``: the same math through autograd.
+
+    Attributes:
+        hand_written_gradients: whether the hand-written gradients are used.
 
     Returns (when called): a dict with ``loss_actor``, ``loss_qvalue``, ``loss_alpha`` and
     ``alpha``, as the loss's own output. With gradients enabled and this library's networks
@@ -66,7 +71,7 @@ class FastSACLoss:
     docstring): each of them, or any weighted sum, can be backpropagated once.
     """
 
-    def __init__(self, loss: LowLevelSACLoss | HighLevelSACLoss) -> None:
+    def __init__(self, loss: LowLevelSACLoss | HighLevelSACLoss, hand_written_gradients: bool = True) -> None:
         if not isinstance(loss, (LowLevelSACLoss, HighLevelSACLoss)):
             raise TypeError(f"FastSACLoss takes a LowLevelSACLoss or HighLevelSACLoss, got {type(loss).__name__}")
         if loss.loss_function != "smooth_l1" or type(loss.value_estimator).__name__ != "TD0Estimator":
@@ -92,7 +97,8 @@ class FastSACLoss:
             raise ValueError("FastSACLoss reproduces critics that are ReLU MLPs (make_critic) only")
         self.online = self._layers(loss.qvalue_network_params)
         self.target = self._layers(loss.target_qvalue_network_params)
-        self._manual = self._manual_parts()
+        self._manual = self._manual_parts() if hand_written_gradients else None
+        self.hand_written_gradients = self._manual is not None
 
     def _manual_parts(self):
         """What the hand-written gradients need, or ``None`` where they do not apply (then
@@ -116,7 +122,7 @@ class FastSACLoss:
         if {id(p) for p in params} != {id(p) for p in self.loss.parameters()}:
             return None  # the loss trains something these gradients would not cover
         return {"layers": layers, "bias": float(mapping.bias), "min": float(mapping.min_val),
-                "params": params, "groups": (len(actor_params), len(critic_params), 1)}
+                "params": params}
 
     def _tanh_normal_bounds(self):
         """``None``: the distribution is not written out (any other class or setting is
