@@ -25,7 +25,8 @@ autograd cannot do with the same result:
 
 - the actor-loss critic pass backpropagates each row through the head that gave its
   minimum only (:func:`_min_head_input_grad`): half of a twin critic's backward;
-- the actor runs once on s' and s stacked (the s' half needs no gradient).
+- the actor runs once on s' and s stacked (the s' half needs no gradient), and the online
+  critics once on (s, a) and (s, a~) stacked (weight gradients from the first half only).
 
 Other networks or distributions take the autograd path over the same math.
 ``tests/test_fast_loss.py`` checks that both paths give the reference path's losses and
@@ -276,16 +277,18 @@ class FastSACLoss:
             self._get(td, ("next",), self.actor_keys), self._get(td, (), self.actor_keys))
         target = self._target(td, lambda _: next_sample).unsqueeze(-1)
 
+        # the online critics at (s, a) and (s, a~), one pass
+        batch = action.shape[0]
+        q, acts = _mlp_forward(online, torch.cat([self._critic_input(td, ()), self._critic_input(td, (), action)], 0))
+        pred, q_new = q[:, :batch], q[:, batch:]
+
         # critic: sum over heads of the mean smooth-L1 (beta 1) error
-        pred, acts = _mlp_forward(online, self._critic_input(td, ()))
         error = pred - target
-        batch = error.shape[-2]
         loss_qvalue = F.smooth_l1_loss(error, torch.zeros_like(error), reduction="none").sum(0).mean()
-        critic_grads, _ = _mlp_backward(online, acts, error.clamp(-1.0, 1.0) / batch)
+        critic_grads, _ = _mlp_backward(online, [h[:, :batch] for h in acts], error.clamp(-1.0, 1.0) / batch)
 
         # actor: mean(alpha log pi - min_h Q_h(s, a~)), the critics' parameters held fixed
-        x = self._critic_input(td, (), action)
-        q_new, acts = _mlp_forward(online, x)
+        acts = [h[:, batch:] for h in acts]
         q_min, head = q_new.min(0)
         loss_actor = (alpha * log_prob - q_min.squeeze(-1)).mean()
         start = sum(t.shape[-1] for t in self._get(td, (), self.critic_keys[: self.action_slot]))
