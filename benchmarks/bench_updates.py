@@ -52,7 +52,9 @@ def sac_like_flops(obs: int, act: int, extra: int, batch: int, extra_target_pass
     on (s, a) and on (s, a~) (+ ``extra_target_passes`` no-grad passes). Backward, at
     2x a forward where weights and inputs need gradients and 1x where only inputs do:
     the actor on s (2x), the critics on (s, a) (2x) and on (s, a~) (1x: their
-    parameters are detached there).
+    parameters are detached there). The same count for every path: FastSACLoss's
+    hand-written gradients take that last backward through one head per row (half of it),
+    so they do ~6% less arithmetic than counted.
     """
     actor = mlp_flops(obs + extra, 2 * act, batch)
     twin = 2 * mlp_flops(obs + extra + act, 1, batch)
