@@ -148,12 +148,17 @@ class FastSACLoss:
             return compute_rsample_log_prob(self.dist_class(loc, scale, **self.dist_kwargs))
         # TanhNormal.rsample_and_log_prob, written out
         u = loc + torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_() * scale
-        action = _SafeTanh.apply(u)
+        return self._action_and_log_prob(u, loc, scale, _SafeTanh.apply(u))
+
+    def _action_and_log_prob(self, u, loc, scale, squashed) -> tuple[torch.Tensor, torch.Tensor]:
+        """The action (``squashed`` = safe tanh(u), mapped to the bounds) and
+        ``TanhNormal.rsample_and_log_prob``'s log-probability of the pre-tanh draw ``u``."""
         log_prob = (-((u - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI).sum(-1)
         log_det = 2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))
+        action = squashed
         if self._bounds:
             shift, half, log_half = (t.to(loc.device, loc.dtype) for t in self._bounds)
-            action = shift + half * action
+            action = shift + half * squashed
             log_det = log_det + log_half.expand(u.shape)
         return action, log_prob - log_det.sum(-1)
 
@@ -240,16 +245,8 @@ class FastSACLoss:
         noise[:batch].normal_()
         noise[batch:].normal_()
         u = loc + noise * scale
-        lim = 1.0 - torch.finfo(u.dtype).resolution
-        squashed = u.tanh().clamp(-lim, lim)
-        log_prob = (-((u - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI).sum(-1)
-        log_det = 2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))
-        action = squashed
-        if self._bounds:
-            shift, half, log_half = (t.to(loc.device, loc.dtype) for t in self._bounds)
-            action = shift + half * squashed
-            log_det = log_det + log_half.expand(u.shape)
-        log_prob = log_prob - log_det.sum(-1)
+        squashed = _safe_tanh(u)
+        action, log_prob = self._action_and_log_prob(u, loc, scale, squashed)
         saved = ([h[batch:] for h in acts], pre[batch:], scale[batch:], noise[batch:], squashed[batch:])
         return (action[:batch], log_prob[:batch]), (action[batch:], log_prob[batch:]), saved
 
@@ -430,8 +427,7 @@ class _SafeTanh(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x: torch.Tensor) -> torch.Tensor:
-        lim = 1.0 - torch.finfo(x.dtype).resolution
-        out = x.tanh().clamp(-lim, lim)
+        out = _safe_tanh(x)
         ctx.save_for_backward(out)
         return out
 
@@ -439,6 +435,12 @@ class _SafeTanh(torch.autograd.Function):
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
         (out,) = ctx.saved_tensors
         return grad * (1 - out.pow(2))
+
+
+def _safe_tanh(x: torch.Tensor) -> torch.Tensor:
+    """tanh clamped off +-1, as TorchRL's ``safetanh_noeps``."""
+    lim = 1.0 - torch.finfo(x.dtype).resolution
+    return x.tanh().clamp(-lim, lim)
 
 
 _LOG_2 = math.log(2.0)
