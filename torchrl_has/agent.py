@@ -143,9 +143,10 @@ class HASAgent(OptimizersMixin, nn.Module):
         fast_losses: compute the continuous SAC losses with
             :class:`~torchrl_has.objectives.fast.FastSACLoss` and update the targets
             with :class:`~torchrl_has.objectives.fast.ForeachSoftUpdate` (the same
-            losses, gradients and targets as the TorchRL modules; each SAC update about
-            1.4-1.5x the stock ``SACLoss`` update's speed on this CPU); ``False``: the
-            loss modules and ``SoftUpdate`` (the reference path).
+            losses, gradients and targets as the TorchRL modules, the gradients written
+            by hand for this library's networks; each SAC update 1.4-1.6x the stock
+            ``SACLoss`` update's speed on this CPU); ``False``: the loss modules and
+            ``SoftUpdate`` (the reference path).
 
     Example:
         >>> from torchrl.data import Bounded
