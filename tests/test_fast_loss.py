@@ -101,8 +101,8 @@ def test_hand_written_gradients_follow_each_loss_and_its_weight(weights):
 
 
 def test_min_head_gradient_is_autograds_through_the_minimum():
-    from torchrl_has.modules._nets import stacked_mlp
-    from torchrl_has.objectives.fast import _min_head_input_grad, _mlp_forward
+    from torchrl_has.modules._nets import relu_mlp_forward, stacked_mlp
+    from torchrl_has.objectives.fast import _min_head_input_grad
 
     g = torch.Generator().manual_seed(3)
     sizes = [(9, 5), (16, 9), (16, 16), (1, 16)]  # three hidden layers, three heads
@@ -117,7 +117,7 @@ def test_min_head_gradient_is_autograds_through_the_minimum():
         w[1], b[1] = w[0], b[0]
     chosen = []
     for ls in (layers, layers_tied):
-        out, acts = _mlp_forward(ls, x)
+        out, acts = relu_mlp_forward(ls, x)
         head = out.min(0)[1].squeeze(-1)
         chosen.append(set(head.tolist()))
         xg = x.clone().requires_grad_(True)

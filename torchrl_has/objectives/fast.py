@@ -47,7 +47,7 @@ from torchrl.modules.distributions import TanhNormal
 from torchrl.objectives import SoftUpdate
 from torchrl.objectives.sac import compute_rsample_log_prob
 
-from torchrl_has.modules._nets import NormalHead, is_relu_mlp, stacked_linear_layers, stacked_mlp
+from torchrl_has.modules._nets import NormalHead, is_relu_mlp, relu_mlp_forward, stacked_linear_layers, stacked_mlp
 from torchrl_has.objectives.high_level import HighLevelSACLoss
 from torchrl_has.objectives.low_level import LowLevelSACLoss
 from torchrl_has.modules.termination import switch_probability
@@ -237,7 +237,7 @@ class FastSACLoss:
         cat = lambda ts: ts[0] if len(ts) == 1 else torch.cat(ts, -1)  # noqa: E731
         first = cat(next_inputs)
         batch = first.shape[0]
-        out, acts = _mlp_forward(m["layers"], torch.cat([first, cat(inputs)], 0))
+        out, acts = relu_mlp_forward(m["layers"], torch.cat([first, cat(inputs)], 0))
         loc, pre = out.chunk(2, -1)
         pre = pre + m["bias"]
         scale = F.softplus(pre) + m["min"]  # NormalParamExtractor's biased softplus (its clamp never acts)
@@ -261,8 +261,7 @@ class FastSACLoss:
         grad_loc = grad_action * (1 - squashed.pow(2)) + (2 * grad_log_prob) * squashed
         grad_scale = grad_loc * noise - grad_log_prob / scale
         grad_pre = grad_scale * torch.sigmoid(pre)  # softplus' derivative
-        grads, _ = _mlp_backward(self._manual["layers"], acts, torch.cat([grad_loc, grad_pre], -1))
-        return grads
+        return _mlp_backward(self._manual["layers"], acts, torch.cat([grad_loc, grad_pre], -1))
 
     def _losses_and_grads(self, td: TensorDictBase):
         """(loss_actor, loss_qvalue, loss_alpha) and the gradient of each with respect to the
@@ -276,13 +275,13 @@ class FastSACLoss:
 
         # the online critics at (s, a) and (s, a~), one pass
         batch = action.shape[0]
-        q, acts = _mlp_forward(online, torch.cat([self._critic_input(td, ()), self._critic_input(td, (), action)], 0))
+        q, acts = relu_mlp_forward(online, torch.cat([self._critic_input(td, ()), self._critic_input(td, (), action)], 0))
         pred, q_new = q[:, :batch], q[:, batch:]
 
         # critic: sum over heads of the mean smooth-L1 (beta 1) error
         error = pred - target
         loss_qvalue = F.smooth_l1_loss(error, torch.zeros_like(error), reduction="none").sum(0).mean()
-        critic_grads, _ = _mlp_backward(online, [h[:, :batch] for h in acts], error.clamp(-1.0, 1.0) / batch)
+        critic_grads = _mlp_backward(online, [h[:, :batch] for h in acts], error.clamp(-1.0, 1.0) / batch)
 
         # actor: mean(alpha log pi - min_h Q_h(s, a~)), the critics' parameters held fixed
         acts = [h[:, batch:] for h in acts]
@@ -331,29 +330,11 @@ class _HandWrittenGrads(torch.autograd.Function):
         return tuple(out)
 
 
-def _mlp_forward(layers, x: torch.Tensor):
-    """A ReLU MLP on ``x``: plain ([out, in] weights) or stacked heads ([heads, out, in],
-    as :func:`stacked_mlp`). Returns the output and each layer's input."""
-    stacked = layers[0][0].dim() == 3
-    if stacked:
-        x = x.reshape(1, -1, x.shape[-1]).expand(layers[0][0].shape[0], -1, -1)
-    acts, h = [], x
-    for i, (w, b) in enumerate(layers):
-        acts.append(h)
-        if stacked:
-            h = torch.baddbmm(b.unsqueeze(-2), h, w.transpose(-1, -2))
-        else:
-            h = torch.addmm(b, h, w.t())
-        if i < len(layers) - 1:
-            h = torch.relu_(h)
-    return h, acts
-
-
 def _min_head_input_grad(layers, acts, head: torch.Tensor, scale: float, columns: slice) -> torch.Tensor:
     """d(scale * min_h Q_h(x)) / d x[:, columns] [B, len(columns)] for stacked one-output
-    heads (``acts`` from :func:`_mlp_forward`): each row backpropagates through the head
-    that gave its minimum only (``head`` [B], the first minimum, as ``min``'s backward), so
-    a twin critic costs one head's backward, not two."""
+    heads (``acts`` from :func:`~torchrl_has.modules._nets.relu_mlp_forward`): each row
+    backpropagates through the head that gave its minimum only (``head`` [B], the first
+    minimum, as ``min``'s backward), so a twin critic costs one head's backward, not two."""
     heads = layers[0][0].shape[0]
     grad_input = torch.empty(head.shape[0], columns.stop - columns.start,
                              dtype=acts[0].dtype, device=acts[0].device)
@@ -371,23 +352,16 @@ def _min_head_input_grad(layers, acts, head: torch.Tensor, scale: float, columns
     return grad_input
 
 
-def _mlp_backward(layers, acts, grad: torch.Tensor, weights: bool = True, input_columns=None):
-    """Backpropagates ``grad`` (dL/d output) through :func:`_mlp_forward`'s MLP.
-
-    Returns the weight and bias gradients in ``layers`` order (``[]`` when ``weights`` is
-    False) and, where ``input_columns`` is given, dL/d those input columns.
-    """
-    pairs, grad_input = [], None
+def _mlp_backward(layers, acts, grad: torch.Tensor) -> list[torch.Tensor]:
+    """The weight and bias gradients, in ``layers`` order, of the MLP that
+    :func:`~torchrl_has.modules._nets.relu_mlp_forward` ran, given ``grad`` = dL/d output."""
+    pairs = []
     for i in range(len(layers) - 1, -1, -1):
-        w, _ = layers[i]
         h = acts[i]
-        if weights:
-            pairs.append((grad.transpose(-1, -2) @ h, grad.sum(-2)))
+        pairs.append((grad.transpose(-1, -2) @ h, grad.sum(-2)))
         if i > 0:
-            grad = torch.ops.aten.threshold_backward(grad @ w, h, 0)  # ReLU's derivative
-        elif input_columns is not None:
-            grad_input = grad @ w[..., input_columns]
-    return [t for pair in reversed(pairs) for t in pair], grad_input
+            grad = torch.ops.aten.threshold_backward(grad @ layers[i][0], h, 0)  # ReLU's derivative
+    return [t for pair in reversed(pairs) for t in pair]
 
 
 class ForeachSoftUpdate(SoftUpdate):
