@@ -48,8 +48,13 @@ scheduler:
   eta: 0.1                  # interruption incentive size
   ell: 0.4                  # its duration as a fraction of training
   incentive_sign: -1        # -1: the printed sign of Eq. 8; +1: the other reading
-  beta_temperature: 1.0
+  beta_temperature: 1.0     # tau of Eq. 4: beta = sigmoid((Q+ - Q-) / tau)
+  beta_scale: none          # none (the paper's Eq. 4) | q_gap (gap / running mean |gap|: scale-free)
   xi: 0.01                  # HAS-CO termination margin
+
+low_level:
+  input: observation        # observation (state ++ goal) | state (goal-free skills)
+  action_scale: 1.0         # the intra-option policy acts in this fraction of the action box
 
 discriminator:
   input: state              # state | state_action | state_difference
@@ -69,6 +74,7 @@ eval:
   interval: 20              # collector iterations between evaluations
   episodes: 20
   envs: 1
+  switch: sample            # sample (switch with probability beta) | greedy (iff beta > 0.5)
 
 logger:
   backends: [csv, wandb]    # any of csv, wandb

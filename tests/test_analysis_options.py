@@ -15,6 +15,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from torchrl_has import _keys
 from torchrl_has.agent import HASConfig
 from torchrl_has.analysis.options import (
+    goal_shift,
     option_changes,
     option_colors,
     option_trajectories,
@@ -225,3 +226,28 @@ def test_recipes(pm_run, tmp_path, capsys):
 def test_recipe_default_output_lands_in_the_run_dir(pm_run):
     assert option_trajectories_recipe.main([str(pm_run), "--options", "20", "--steps", "2"]) == 0
     assert (pm_run / "figures" / "option_trajectories.png").exists()
+
+
+@pytest.mark.parametrize("task", ["PointMass", "FetchReach"])
+def test_goal_shift_is_zero_for_goal_free_skills_only(task):
+    def agent_for(low_level_input):
+        torch.manual_seed(0)
+        cfg = TrainConfig(task=task, agent=HASConfig(option_dim=2, hidden=(8,),
+                                                     low_level_input=low_level_input))
+        env = make_train_env(cfg, seed=0, num_envs=1)
+        agent = make_agent(env, cfg)
+        # statistics of real resets, so standardised goals differ (not all clipped alike)
+        agent.observe(torch.stack([env.reset(seed=s) for s in range(8)]).update(
+            {"next": torch.stack([env.reset(seed=s) for s in range(8, 16)])}))
+        env.close()
+        return cfg, agent
+
+    cfg, free = agent_for("state")
+    result = goal_shift(cfg, free, n_options=16, steps=2, n_goals=3)
+    assert result.end_points.shape[:2] == (3, 16) and result.shift.shape == (16,)
+    assert float(np.abs(result.shift).max()) == 0.0
+    assert result.goals.shape[0] == 3 and np.ptp(result.goals, axis=0).max() > 0  # goals differ
+    cfg, seeing = agent_for("observation")
+    assert goal_shift(cfg, seeing, n_options=16, steps=2, n_goals=3).shift.mean() > 1e-4
+    with pytest.raises(ValueError, match="n_goals"):
+        goal_shift(cfg, seeing, n_goals=1)

@@ -14,9 +14,9 @@ from torchrl_has.objectives.fast import FastSACLoss
 B, OBS, ACT, OPT = 32, 7, 3, 4
 
 
-def _agent(low: float = -1.0, high: float = 1.0) -> HASAgent:
+def _agent(low: float = -1.0, high: float = 1.0, **config) -> HASAgent:
     torch.manual_seed(0)
-    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(24, 24)), obs_dim=OBS, state_dim=5,
+    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(24, 24), **config), obs_dim=OBS, state_dim=5,
                      action_spec=Bounded(low, high, shape=(ACT,)))
     # targets and alpha away from their initial values, so a mix-up between online and
     # target parameters, or a missing alpha, shows
@@ -64,19 +64,38 @@ def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
 
 @pytest.mark.parametrize("path", ["hand-written", "autograd"])
 @pytest.mark.parametrize("level", ["low", "high"])
-@pytest.mark.parametrize("case", ["default", "saturated", "bounds"])
+@pytest.mark.parametrize("case", ["default", "saturated", "bounds", "q_gap"])
 def test_fast_path_gives_the_reference_losses_and_gradients(level, case, path):
     # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
-    # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian
-    agent = _agent(-2.0, 0.5) if case == "bounds" else _agent()
+    # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian;
+    # "q_gap": the scale-free switch in the high level's target (its running scale is
+    # set to the same state before each path takes its batch's gaps)
+    agent = _agent(-2.0, 0.5) if case == "bounds" else _agent(beta_scale="q_gap") if case == "q_gap" else _agent()
     loss = getattr(agent, f"{level}_loss")
+    scale = getattr(loss, "gap_scale", None)
+    if scale is not None:
+        scale.update(torch.tensor([0.05]))
+        saved = {k: v.clone() for k, v in scale.state_dict().items()}
+
+        def compute(path_loss):
+            def run(td):
+                scale.load_state_dict(saved)
+                return path_loss(td)
+            return run
+    else:
+        def compute(path_loss):
+            return path_loss
     if case == "saturated":
         with torch.no_grad():
             last = [m for m in loss.actor_network.modules() if isinstance(m, torch.nn.Linear)][-1]
             last.weight.mul_(40.0)
     td = _batch()
-    ref_out, ref_grads = _losses_and_grads(loss, loss, td)
-    fast_out, fast_grads = _losses_and_grads(loss, _fast(loss, path), td)
+    ref_out, ref_grads = _losses_and_grads(loss, compute(loss), td)
+    ref_scale = None if scale is None else scale.value().clone()
+    fast_out, fast_grads = _losses_and_grads(loss, compute(_fast(loss, path)), td)
+    if scale is not None:  # both paths merged the same gaps
+        torch.testing.assert_close(scale.value(), ref_scale)
+        assert ref_scale.item() != pytest.approx(0.05)
     for key, value in ref_out.items():
         torch.testing.assert_close(fast_out[key], value, rtol=1e-5, atol=1e-6, msg=key)
     assert fast_grads.keys() == ref_grads.keys()

@@ -19,7 +19,7 @@ from torch import nn
 from torchrl.data import Bounded
 from torchrl.objectives import ValueEstimators
 
-from torchrl_has.modules import TerminationNetwork, make_option_policy
+from torchrl_has.modules import GapScale, TerminationNetwork, make_option_policy
 from torchrl_has.objectives import DiscreteHighLevelSACLoss, HighLevelSACLoss
 
 OBS, N, B = 3, 2, 6
@@ -525,3 +525,23 @@ def test_discrete_renamed_keys_give_the_same_losses():
     out_ref, out_new = ref(td), renamed(td2)
     for key in ("loss_actor", "loss_qvalue", "loss_alpha"):
         torch.testing.assert_close(out_new[key], out_ref[key])
+
+
+def test_scale_free_target_divides_the_gap_by_the_running_scale():
+    """beta = sigmoid(gap / (tau c)); the batch's own gaps enter c before it is used."""
+    scale = GapScale()
+    scale.update(torch.tensor([0.5]))  # one batch seen: c = 0.5
+    loss = make_loss(gap_scale=scale)
+    td = make_batch()
+    torch.manual_seed(11)
+    v = loss.next_state_value(td)
+
+    torch.manual_seed(11)
+    o_plus, logp = sample_tanh_normal(loss.actor_network, td["next", "observation_norm"])
+    s1 = td["next", "observation_norm"]
+    gap = q_min(W_TG, B_TG, s1, o_plus) - q_min(W_TG, B_TG, s1, td["option"])
+    c = (0.5 + gap.abs().mean()) / 2  # the second batch: the mean of the two batches' means
+    v_hand = hand_value(td, o_plus, logp, tau=TAU * c)
+    torch.testing.assert_close(v, v_hand, atol=1e-5, rtol=1e-5)
+    assert scale.value().item() == pytest.approx(c.item(), abs=1e-6)
+    assert (hand_value(td, o_plus, logp) - v_hand).abs().max() > 1e-3  # the scale changes beta

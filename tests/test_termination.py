@@ -16,6 +16,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_has.modules import (
     MODES,
+    GapScale,
     HASTermination,
     TerminationNetwork,
     interruption_incentive,
@@ -565,3 +566,82 @@ def test_from_loss_forward_matches_closed_form_of_its_q():
     q_minus = term.q_value(td["observation_norm"], td["prev_option"])
     out = term(td)
     torch.testing.assert_close(out["beta"], torch.sigmoid((q_plus - q_minus) / 0.5).detach())
+
+
+# --- the scale-free reading of Eq. 4 and the evaluation switch ---------------------------
+
+
+def test_gap_scale_is_a_running_mean_then_an_exponential_average():
+    scale = GapScale(rate=0.25)
+    # the first 1/rate = 4 batches: the plain mean of their mean absolute gaps
+    for gaps, expected in (([0.2, -0.6], 0.4), ([1.0], 0.7), ([-0.1, 0.1], 0.5), ([0.9], 0.6)):
+        scale.update(torch.tensor(gaps))
+        assert scale.value().item() == pytest.approx(expected, abs=1e-6)
+    # afterwards weight 1/4 on each new batch: 0.6 + (2.2 - 0.6) / 4
+    scale.update(torch.tensor([2.2]))
+    assert scale.value().item() == pytest.approx(1.0, abs=1e-6)
+    assert int(scale.count) == 5
+
+
+def test_gap_scale_floor_and_bad_settings():
+    scale = GapScale(floor=1e-3)
+    scale.update(torch.zeros(3))
+    assert scale.value().item() == pytest.approx(1e-3)
+    for kwargs, match in ((dict(rate=0.0), "rate"), (dict(rate=1.5), "rate"), (dict(floor=0.0), "floor")):
+        with pytest.raises(ValueError, match=match):
+            GapScale(**kwargs)
+
+
+@pytest.mark.parametrize("tau", [1.0, 0.5])
+def test_scale_free_beta_divides_the_gap_by_tau_times_the_running_scale(tau):
+    # Q = o_0: gaps of 0.3 at the -0.1 reward's scale; the running scale c = 0.15
+    scale = GapScale()
+    scale.update(torch.tensor([0.1, -0.2]))
+    term = HASTermination(critic=linear_critic(GAP_CRITIC_W), eta=0.0, temperature=tau,
+                          gap_scale=scale, total_steps=100)
+    td = term(step_td(1, estimate=(0.4, 0.0), prev=(0.1, 0.0)))
+    assert td["beta"].item() == pytest.approx(1 / (1 + math.exp(-0.3 / (tau * 0.15))), abs=1e-6)
+    # the same gap ten times larger with a ten times larger scale: the same beta
+    scaled = GapScale()
+    scaled.update(torch.tensor([1.0, -2.0]))
+    term10 = HASTermination(critic=linear_critic((10.0, 0.0)), eta=0.0, temperature=tau,
+                            gap_scale=scaled, total_steps=100)
+    td10 = term10(step_td(1, estimate=(0.4, 0.0), prev=(0.1, 0.0)))
+    assert td10["beta"].item() == pytest.approx(td["beta"].item(), abs=1e-6)
+    # without the scale (the paper's reading) the two differ: beta depends on the reward scale
+    plain = HASTermination(critic=linear_critic(GAP_CRITIC_W), eta=0.0, temperature=tau, total_steps=100)
+    assert plain(step_td(1, estimate=(0.4, 0.0), prev=(0.1, 0.0)))["beta"].item() == pytest.approx(
+        1 / (1 + math.exp(-0.3 / tau)), abs=1e-6)
+
+
+def test_from_loss_shares_the_losses_gap_scale():
+    loss = HighLevelSACLoss(make_option_policy(OBS_DIM, OPT_DIM),
+                            make_critic(OBS_DIM, OPT_DIM, input_key="option"), gap_scale=GapScale())
+    term = HASTermination.from_loss(loss, total_steps=100)
+    assert term.gap_scale is loss.gap_scale
+    assert HASTermination.from_loss(
+        HighLevelSACLoss(make_option_policy(OBS_DIM, OPT_DIM), make_critic(OBS_DIM, OPT_DIM, input_key="option")),
+        total_steps=100).gap_scale is None
+
+
+def test_greedy_evaluation_switch_is_beta_above_one_half():
+    # beta = sigmoid(0.2) = 0.55 for rows whose o+_0 - o-_0 = 0.2; 0.45 for -0.2
+    term = HASTermination(critic=linear_critic(GAP_CRITIC_W), eta=0.0, eval_switch="greedy", total_steps=100)
+    up = step_td(64, estimate=(0.2, 0.0), prev=(0.0, 0.0))
+    down = step_td(64, estimate=(-0.2, 0.0), prev=(0.0, 0.0))
+    init = step_td(64, estimate=(-0.2, 0.0), prev=(0.0, 0.0), init=True)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert term(up)["switch"].all() and not term(down)["switch"].any()
+        assert term(init)["switch"].all()  # an episode's first step still always switches
+        between = term(step_td(64, estimate=(0.2, 0.0), prev=(0.0, 0.0), decision=False))
+        assert not between["switch"].any()
+    # training keeps sampling from beta: both outcomes appear over 64 draws of 0.55
+    torch.manual_seed(0)
+    sampled = term(step_td(64, estimate=(0.2, 0.0), prev=(0.0, 0.0)))["switch"]
+    assert 0 < int(sampled.sum()) < 64
+    # "sample" (the default) samples in evaluation too
+    default = HASTermination(critic=linear_critic(GAP_CRITIC_W), eta=0.0, total_steps=100)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert 0 < int(default(step_td(64, estimate=(0.2, 0.0), prev=(0.0, 0.0)))["switch"].sum()) < 64
+    with pytest.raises(ValueError, match="eval_switch"):
+        HASTermination(critic=linear_critic(GAP_CRITIC_W), eval_switch="max", total_steps=100)

@@ -123,9 +123,14 @@ def test_two_seeded_runs_give_identical_metrics():
     assert _metrics_without_time(other) != logs[0]
 
 
-@pytest.mark.parametrize("variant", ["has", "sac", "has_her", "sac_her"])
+@pytest.mark.parametrize("variant", [
+    "has", "sac", "has_her", "sac_her",
+    # goal-free skills and the scale-free switch: the gap scale's running mean resumes too
+    "has low_level.input=state scheduler.beta_scale=q_gap",
+])
 def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
-    cfg = dataclasses.replace(recipe_config(f"variant={variant}", *TINY, "collector.total_frames=144"))
+    name, *extra = variant.split()
+    cfg = recipe_config(f"variant={name}", *TINY, "collector.total_frames=144", *extra)
     full = []
     train(cfg, tmp_path / "full", log_metrics=lambda m, s: full.append((s, dict(m))))
 
@@ -184,6 +189,11 @@ def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path)
         (["scheduler.ell=-0.1"], "ell"),
         (["scheduler.termination=adaptive", "scheduler.discrete=true"], "discrete"),
         (["algorithm=dqn"], "algorithm"),
+        (["scheduler.beta_scale=gap"], "beta_scale must be one of"),
+        (["variant=has_dynamic", "scheduler.beta_scale=q_gap"], "beta_scale.*adaptive"),
+        (["eval.switch=max"], "eval_switch must be one of"),
+        (["low_level.input=goal"], "low_level_input must be one of"),
+        (["variant=has_her", "her.low_level=true", "low_level.input=state"], "her.low_level"),
     ],
 )
 def test_a_bad_config_fails_before_any_work(overrides, message):

@@ -10,6 +10,7 @@ from __future__ import annotations
 OBSERVATION = "observation"  # what the agent sees (Fetch: observation ++ desired_goal)
 OBSERVATION_NORM = "observation_norm"  # the same, standardised with running statistics
 STATE = "state"  # goal-free observation the discriminator reads
+STATE_NORM = "state_norm"  # the same, standardised (goal-free skills read it)
 ACTION = "action"
 REWARD = "reward"
 DONE = "done"

@@ -37,7 +37,10 @@ from torchrl_has.modules import (
 )
 from torchrl_has.data import TransitionBuilder
 from torchrl_has.modules._nets import check_positive_int
-from torchrl_has.modules.termination import MODES
+from torchrl_has.modules.termination import EVAL_SWITCHES, MODES, GapScale
+
+BETA_SCALES = ("none", "q_gap")
+LOW_LEVEL_INPUTS = ("observation", "state")
 from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
 from torchrl_has.objectives import (
     DiscreteHighLevelSACLoss,
@@ -60,9 +63,21 @@ class HASConfig:
             ``"learned"`` (HAS-CO; needs ``discrete``).
         eta, ell, incentive_sign: the interruption incentive of Eq. 8.
         beta_temperature: tau of beta = sigmoid((Q+ - Q-)/tau).
+        beta_scale: ``"none"``: beta = sigmoid((Q+ - Q-)/tau), the paper's at tau = 1;
+            ``"q_gap"``: the gap is divided by a running mean of |Q+ - Q-| too
+            (:class:`~torchrl_has.modules.GapScale`), a reading of Eq. 4 that does not
+            depend on the reward's scale.
+        eval_switch: ``"sample"``: evaluation switches with probability beta;
+            ``"greedy"``: iff beta > 0.5.
         xi: HAS-CO's termination margin.
         discriminator_input: ``"state"``, ``"state_action"`` or ``"state_difference"``.
         discriminator_learn_std: learn the discriminator's diagonal std.
+        low_level_input: what the intra-option policy and its critic see besides the
+            option: ``"observation"`` (state and goal) or ``"state"`` (the goal-free
+            state, as the discriminator; the low level's reward ignores the goal).
+        low_level_action_scale: the intra-option policy acts in this fraction of the
+            env's action box, around its centre (1: the whole box). It bounds how far a
+            skill moves per step.
         hidden: hidden layer sizes of every network.
         gamma_high: discount per decision; gamma_low: per env step.
         tau: soft target update rate; lr: Adam learning rate of every learner.
@@ -79,9 +94,13 @@ class HASConfig:
     ell: float = 0.4
     incentive_sign: int = -1
     beta_temperature: float = 1.0
+    beta_scale: str = "none"
+    eval_switch: str = "sample"
     xi: float = 0.01
     discriminator_input: str = "state"
     discriminator_learn_std: bool = True
+    low_level_input: str = "observation"
+    low_level_action_scale: float = 1.0
     hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
     gamma_high: float = 0.99
     gamma_low: float = 0.99
@@ -104,6 +123,22 @@ class HASConfig:
             )
         if self.termination == "learned" and not self.discrete:
             raise ValueError("termination='learned' is HAS-CO's and needs discrete=True")
+        for name, value, allowed in (
+            ("beta_scale", self.beta_scale, BETA_SCALES),
+            ("eval_switch", self.eval_switch, EVAL_SWITCHES),
+            ("low_level_input", self.low_level_input, LOW_LEVEL_INPUTS),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        if self.beta_scale != "none" and self.termination != "adaptive":
+            raise ValueError(
+                f"beta_scale={self.beta_scale!r} scales Eq. 4's Q gap: it needs "
+                f"termination='adaptive', got {self.termination!r}"
+            )
+        if not 0.0 < self.low_level_action_scale <= 1.0:
+            raise ValueError(
+                f"low_level_action_scale must be in (0, 1], got {self.low_level_action_scale}"
+            )
         if not 0.0 <= self.eta <= 1.0:
             raise ValueError(f"eta must be in [0, 1], got {self.eta}")
         if not 0.0 <= self.ell <= 1.0:
@@ -173,6 +208,12 @@ class HASAgent(OptimizersMixin, nn.Module):
         action_dim = action_spec.shape[-1]
 
         self.obs_norm = ObservationNorm(obs_dim)
+        # goal-free skills: the low level reads the standardised state instead
+        goal_free = config.low_level_input == "state"
+        self.state_norm = (
+            ObservationNorm(state_dim, in_key=_keys.STATE, out_key=_keys.STATE_NORM) if goal_free else None
+        )
+        low_obs_key, low_obs_dim = (_keys.STATE_NORM, state_dim) if goal_free else (_keys.OBSERVATION_NORM, obs_dim)
         self.option_policy = make_option_policy(obs_dim, n, discrete=config.discrete, hidden=hidden)
         termination_kwargs = dict(
             eta=config.eta,
@@ -180,6 +221,7 @@ class HASAgent(OptimizersMixin, nn.Module):
             incentive_sign=config.incentive_sign,
             total_steps=config.total_steps,
             temperature=config.beta_temperature,
+            eval_switch=config.eval_switch,
         )
         self.termination_loss = None
         if config.discrete:
@@ -204,6 +246,7 @@ class HASAgent(OptimizersMixin, nn.Module):
                 self.option_policy,
                 make_critic(obs_dim, n, hidden=hidden, input_key=_keys.OPTION),
                 temperature=config.beta_temperature,
+                gap_scale=GapScale() if config.beta_scale == "q_gap" else None,
                 alpha_init=config.alpha_init,
             )
             self.termination = HASTermination.from_loss(
@@ -211,13 +254,17 @@ class HASAgent(OptimizersMixin, nn.Module):
             )
         self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
 
-        self.intra_policy = make_intra_option_policy(obs_dim, n, action_spec, hidden=hidden)
+        low_spec = scaled_box(action_spec, config.low_level_action_scale)
+        self.intra_policy = make_intra_option_policy(
+            low_obs_dim, n, low_spec, hidden=hidden, obs_key=low_obs_key
+        )
         self.low_loss = LowLevelSACLoss(
             self.intra_policy,
             make_critic(
-                obs_dim, action_dim, hidden=hidden, extra_keys=[_keys.OPTION], extra_dim=n
+                low_obs_dim, action_dim, hidden=hidden, obs_key=low_obs_key,
+                extra_keys=[_keys.OPTION], extra_dim=n,
             ),
-            action_spec=action_spec,
+            action_spec=low_spec,
             alpha_init=config.alpha_init,
         )
         self.low_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_low)
@@ -239,7 +286,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         _ = self.high_loss.target_entropy, self.low_loss.target_entropy
         self.builder = TransitionBuilder(config.k, segment_goals=segment_goals)
         self.policy = TensorDictSequential(
-            self.obs_norm, DecisionGate(self.option_policy), self.termination, self.intra_policy
+            *self._norms(), DecisionGate(self.option_policy), self.termination, self.intra_policy
         )
         updater = ForeachSoftUpdate if fast_losses else SoftUpdate
         self.target_updaters = {
@@ -265,6 +312,8 @@ class HASAgent(OptimizersMixin, nn.Module):
     def observe(self, batch: TensorDictBase) -> None:
         """Adds a collected batch of env steps to the running input statistics."""
         self.obs_norm.update(batch)
+        if self.state_norm is not None:
+            self.state_norm.update(batch)
         self.discriminator.update_norm(batch)
 
     def set_training_step(self, step: int) -> None:
@@ -285,13 +334,23 @@ class HASAgent(OptimizersMixin, nn.Module):
         """Replay buffer -> the stored keys its learners read: the losses' inputs, and the
         raw inputs of the observation norm and the intrinsic reward (which a sampled batch
         gets computed from them). A batch of these keys updates every learner."""
-        norm = [key for k in self.obs_norm.in_keys
-                for key in (k, ("next", k) if isinstance(k, str) else ("next", *k))]
+        def raw_inputs(norm):
+            return [key for k in norm.in_keys
+                    for key in (k, ("next", k) if isinstance(k, str) else ("next", *k))]
+
         low = [*self.low_loss.in_keys, *self.intrinsic_reward.in_keys, *self.discriminator_loss.in_keys]
         high = list(self.high_loss.in_keys)
         if self.termination_loss is not None:
             high += self.termination_loss.in_keys
-        return {"low": list(dict.fromkeys([*norm, *low])), "high": list(dict.fromkeys([*norm, *high]))}
+        return {"low": list(dict.fromkeys([*raw_inputs(self._low_norm()), *low])),
+                "high": list(dict.fromkeys([*raw_inputs(self.obs_norm), *high]))}
+
+    def _norms(self) -> list[ObservationNorm]:
+        return [self.obs_norm] if self.state_norm is None else [self.obs_norm, self.state_norm]
+
+    def _low_norm(self) -> ObservationNorm:
+        """The norm of the low level's input (the goal-free state's, or the observation's)."""
+        return self.obs_norm if self.state_norm is None else self.state_norm
 
     def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
         """One update of learner ``name`` on a sampled batch."""
@@ -309,7 +368,7 @@ class HASAgent(OptimizersMixin, nn.Module):
 
     def update_low(self, batch: TensorDictBase) -> dict[str, float]:
         """One SAC step of pi_o on the intrinsic reward, relabelled with the current q_psi."""
-        self.obs_norm(batch)
+        self._low_norm()(batch)
         self.intrinsic_reward(batch)
         out = self._low_forward(batch)
         self._step("low", out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
@@ -332,6 +391,9 @@ class HASAgent(OptimizersMixin, nn.Module):
             "loss_qvalue": out["loss_qvalue"].item(),
             "alpha": out["alpha"].item(),
         }
+        gap_scale = getattr(self.high_loss, "gap_scale", None)
+        if gap_scale is not None:
+            metrics["gap_scale"] = gap_scale.value().item()
         if self.termination_loss is not None:
             term = self.termination_loss(batch)
             self._step("termination", term["loss_termination"])
@@ -347,6 +409,15 @@ class HASAgent(OptimizersMixin, nn.Module):
             "log_prob": out["discriminator_log_prob"].item(),
         }
 
+
+
+def scaled_box(spec: Bounded, scale: float) -> Bounded:
+    """The box ``spec`` shrunk by ``scale`` around its centre (``spec`` itself at 1)."""
+    if scale == 1.0:
+        return spec
+    low, high = spec.space.low, spec.space.high
+    centre, half = (high + low) / 2, (high - low) / 2 * scale
+    return Bounded(centre - half, centre + half, shape=spec.shape, dtype=spec.dtype, device=spec.device)
 
 
 def adam(params, lr: float) -> torch.optim.Adam:

@@ -185,6 +185,9 @@ class TrainConfig:
             )
         if self.her.low_level and not (self.her.enabled and self.algorithm == "has"):
             raise ValueError("her.low_level relabels HAS's low level: it needs her.enabled and algorithm='has'")
+        if self.her.low_level and self.agent.low_level_input == "state":
+            raise ValueError("her.low_level relabels the goal the low level sees; with "
+                             "low_level.input=state it sees none: set her.low_level=false")
 
     @property
     def collector_frames_per_batch(self) -> int:
@@ -454,6 +457,7 @@ class Trainer:
         for src, dst in (("train/low/intrinsic_reward", "has/intrinsic_reward"),
                          ("train/discriminator/log_prob", "has/discriminator_log_prob"),
                          ("train/high/alpha", "has/alpha_high"),
+                         ("train/high/gap_scale", "has/gap_scale"),
                          ("train/low/alpha", "has/alpha_low")):
             if src in metrics:
                 metrics[dst] = metrics[src]
@@ -594,6 +598,9 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, **kwargs) -> dict
 def batch_metrics(batch: TensorDictBase) -> dict[str, float]:
     """Training-episode and scheduling metrics of one collector batch."""
     metrics: dict[str, float] = {}
+    # share of env steps that end with the goal condition holding: whether exploration
+    # finds the reward at all (HAS-SPEC: a high level that never sees it cannot learn)
+    metrics["train/goal_visit_rate"] = batch.get(("next", _keys.IS_SUCCESS)).float().mean().item()
     done = batch.get(("next", _keys.DONE))
     if done.any():
         success = batch.get(("next", _keys.IS_SUCCESS))[done.squeeze(-1)]

@@ -135,12 +135,21 @@ def _positions(state: np.ndarray, task: str) -> np.ndarray:
 
 # --- acting ------------------------------------------------------------------------------------
 @torch.no_grad()
-def _intra_actions(agent, observation: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
-    """The intra-option policy's mean action for each (observation, option) row."""
+def _intra_actions(agent, observation: torch.Tensor, option: torch.Tensor,
+                   state: torch.Tensor | None = None) -> torch.Tensor:
+    """The intra-option policy's mean action for each (observation, option) row.
+
+    ``state``: the goal-free state (what goal-free skills read); by default the leading
+    part of the observation (``make_env``'s observation is ``cat(state, goal)``)."""
+    if state is None and getattr(agent, "state_norm", None) is not None:
+        state = observation[..., : agent.state_norm.norm.mean.shape[-1]]
     td = TensorDict({_keys.OBSERVATION: observation, _keys.OPTION: option},
                     batch_size=observation.shape[:1])
+    if state is not None:
+        td.set(_keys.STATE, state)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        agent.obs_norm(td)
+        for norm in agent._norms():
+            norm(td)
         agent.intra_policy(td)
     return td.get(_keys.ACTION)
 
@@ -387,8 +396,9 @@ def option_trajectories(
             hi = min(lo + chunk, n_options)
             batch = batcher.batch(hi - lo)
             observation = batcher.start_observation.expand(hi - lo, -1)
+            state = batcher.start_state.expand(hi - lo, -1)
             for t in range(steps):
-                actions = _intra_actions(agent, observation, options[lo:hi])
+                actions = _intra_actions(agent, observation, options[lo:hi], state)
                 observation, state = batcher.step(batch, actions)
                 positions[lo:hi, t + 1] = _positions(state.numpy().astype(float), task)
             del batch
@@ -406,6 +416,83 @@ def option_trajectories(
         seed=seed,
         seconds=time.perf_counter() - start_time,
     )
+
+
+@dataclass
+class GoalShift:
+    """How far a skill's end point moves when only the goal the agent sees changes.
+
+    Attributes:
+        task: the task.
+        goals: ``[G, goal_dim]`` the goals tried (from the task's own goal distribution).
+        end_points: ``[G, N, D]`` each option's end position under each goal.
+        shift: ``[N]`` per option, the mean distance between its end points under two
+            different goals (over all goal pairs); 0 for goal-free skills.
+        reach: ``[N]`` per option, the distance from the start to its mean end point (the
+            scale the shift compares with).
+        steps: env steps each option was held.
+    """
+
+    task: str
+    goals: np.ndarray
+    end_points: np.ndarray
+    shift: np.ndarray
+    reach: np.ndarray
+    steps: int
+
+
+@torch.no_grad()
+def goal_shift(
+    cfg,
+    agent,
+    *,
+    n_options: int = 500,
+    steps: int = 3,
+    n_goals: int = 4,
+    seed: int = 0,
+    chunk: int = 500,
+) -> GoalShift:
+    """Holds the same options from the same start state under ``n_goals`` goals.
+
+    The start state is the task's reset with ``seed``; the goals are the desired goals of the
+    resets with seeds ``seed + 1 ... seed + n_goals`` (the toy: uniform in its goal range).
+    Skills whose reward ignores the goal should not depend on it; a skill that sees the goal
+    moves its end point by :attr:`GoalShift.shift`.
+
+    Example:
+        >>> from torchrl_has.agent import HASConfig
+        >>> from torchrl_has.train import TrainConfig, make_agent, make_train_env
+        >>> cfg = TrainConfig(task="PointMass", agent=HASConfig(option_dim=2, hidden=(8,),
+        ...                   low_level_input="state"))
+        >>> agent = make_agent(make_train_env(cfg, seed=0, num_envs=1), cfg)
+        >>> float(goal_shift(cfg, agent, n_options=20, steps=2).shift.max())
+        0.0
+    """
+    _require_options(agent)
+    task = _canonical_task(cfg.task)
+    if n_goals < 2:
+        raise ValueError(f"n_goals must be >= 2 (a shift needs two goals), got {n_goals}")
+    goals = []
+    for i in range(1, n_goals + 1):
+        if task == "PointMass":
+            g = np.random.default_rng(seed + i).uniform(-0.8, 0.8, size=2)
+        else:
+            env = make_env(task, seed=seed + i)
+            g = env.reset().get(_keys.DESIRED_GOAL).numpy().astype(float)
+            env.close()
+        goals.append(g)
+    options = sample_options(agent, n_options, generator=torch.Generator().manual_seed(seed))
+    ends = np.stack([
+        option_trajectories(cfg, agent, steps=steps, seed=seed, goal=g, chunk=chunk,
+                            options=options).positions[:, -1]
+        for g in goals
+    ])
+    pairs = [(a, b) for a in range(n_goals) for b in range(a + 1, n_goals)]
+    shift = np.mean([np.linalg.norm(ends[a] - ends[b], axis=-1) for a, b in pairs], axis=0)
+    start = option_trajectories(cfg, agent, steps=1, seed=seed, options=options[:1]).positions[0, 0]
+    reach = np.linalg.norm(ends.mean(0) - start, axis=-1)
+    return GoalShift(task=task, goals=np.stack(goals), end_points=ends, shift=shift, reach=reach,
+                     steps=steps)
 
 
 # --- one evaluation episode ----------------------------------------------------------------------

@@ -3,7 +3,9 @@ from torchrl_has.modules.intra_option import make_critic, make_discrete_critic, 
 from torchrl_has.modules.normalization import ObservationNorm, RunningNorm
 from torchrl_has.modules.option_policy import DecisionGate, make_option_policy, option_spec
 from torchrl_has.modules.termination import (
+    EVAL_SWITCHES,
     MODES,
+    GapScale,
     HASTermination,
     TerminationNetwork,
     interruption_incentive,
@@ -12,6 +14,8 @@ from torchrl_has.modules.termination import (
 
 __all__ = [
     "DecisionGate",
+    "EVAL_SWITCHES",
+    "GapScale",
     "INPUT_FORMS",
     "MODES",
     "HASTermination",

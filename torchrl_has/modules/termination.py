@@ -34,6 +34,7 @@ from torchrl_has import _keys
 from torchrl_has.modules._nets import check_positive_int, is_relu_mlp, mlp, stacked_linear_layers, stacked_mlp
 
 MODES = ("adaptive", "always", "learned")
+EVAL_SWITCHES = ("sample", "greedy")
 _EVAL_TYPES = (ExplorationType.DETERMINISTIC, ExplorationType.MODE, ExplorationType.MEAN)
 
 
@@ -61,6 +62,53 @@ def switch_probability(
 ) -> torch.Tensor:
     """beta(o+) = exp Q(s,o+) / (exp Q(s,o-) + exp Q(s,o+)), i.e. a sigmoid of the gap (Eq. 4)."""
     return torch.sigmoid((q_estimate - q_previous) / temperature)
+
+
+class GapScale(nn.Module):
+    """A running scale c of the high-level Q gap, for the scale-free reading of Eq. 4.
+
+    beta = sigmoid((Q(s,o+) - Q(s,o-)) / (tau c)), with c the running mean of
+    |Q(s',o+) - Q(s',o_t)| over the decisions the high-level target evaluates (o+ drawn from
+    pi_O). A typical gap then moves beta to sigmoid(1/tau) whatever the reward's scale: with
+    the -0.1 Fetch reward a gap worth one decision is about 0.3, which at a fixed tau = 1
+    cannot move beta past 0.57 (``HAS-SPEC.md``). c is a mean over all batches seen until
+    ``1/rate`` of them, then an exponential average with weight ``rate``.
+
+    Args:
+        rate: weight of a new batch's mean gap once ``1/rate`` batches were seen, in (0, 1].
+        floor: lower bound of c (c is 0 before any Q differs).
+
+    Example:
+        >>> scale = GapScale(rate=0.5)
+        >>> scale.update(torch.tensor([0.1, -0.3]))  # first batch: c = mean |gap| = 0.2
+        >>> round(scale.value().item(), 4)
+        0.2
+        >>> scale.update(torch.tensor([0.6]))  # then c += 0.5 (0.6 - 0.2)
+        >>> round(scale.value().item(), 4)
+        0.4
+    """
+
+    def __init__(self, rate: float = 0.01, floor: float = 1e-6) -> None:
+        super().__init__()
+        if not 0.0 < rate <= 1.0:
+            raise ValueError(f"rate must be in (0, 1], got {rate}")
+        if not floor > 0:
+            raise ValueError(f"floor must be > 0, got {floor}")
+        self.rate = float(rate)
+        self.floor = float(floor)
+        self.register_buffer("scale", torch.ones(()))
+        self.register_buffer("count", torch.zeros((), dtype=torch.long))
+
+    @torch.no_grad()
+    def update(self, gap: torch.Tensor) -> None:
+        """Merges the mean absolute gap of one batch of decisions."""
+        self.count += 1
+        weight = max(self.rate, 1.0 / float(self.count))
+        self.scale += weight * (gap.abs().mean().to(self.scale.dtype) - self.scale)
+
+    def value(self) -> torch.Tensor:
+        """c, floored."""
+        return self.scale.clamp_min(self.floor)
 
 
 class TerminationNetwork(nn.Module):
@@ -104,6 +152,11 @@ class HASTermination(TensorDictModuleBase):
         incentive_sign: sigma, -1 (the printed sign, default) or +1.
         total_steps: T, the training budget in env steps (the annealing horizon); >= 1.
         temperature: tau of beta, > 0.
+        gap_scale: a :class:`GapScale`: beta = sigmoid(gap / (tau c)), the scale-free
+            reading (``None``: beta = sigmoid(gap / tau), the paper's at tau = 1).
+            :meth:`from_loss` takes the loss's own, so acting and the Eq. 6 target agree.
+        eval_switch: how evaluation (a deterministic exploration type) switches:
+            ``"sample"`` from beta (default), or ``"greedy"``: iff beta > 0.5.
 
     The global env-step count t is a buffer (``training_step``), set by the training loop
     with :meth:`set_training_step`; being a buffer, collectors' weight syncing carries it.
@@ -147,6 +200,8 @@ class HASTermination(TensorDictModuleBase):
         incentive_sign: int = -1,
         total_steps: int = 1_000_000,
         temperature: float = 1.0,
+        gap_scale: GapScale | None = None,
+        eval_switch: str = "sample",
     ) -> None:
         super().__init__()
         if mode not in MODES:
@@ -160,6 +215,8 @@ class HASTermination(TensorDictModuleBase):
         check_positive_int("total_steps", total_steps)
         if not temperature > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
+        if eval_switch not in EVAL_SWITCHES:
+            raise ValueError(f"eval_switch must be one of {EVAL_SWITCHES}, got {eval_switch!r}")
         if mode == "adaptive" and critic is None:
             raise ValueError("mode='adaptive' needs the high-level critic (critic=...)")
         if mode == "learned" and termination_network is None:
@@ -169,6 +226,8 @@ class HASTermination(TensorDictModuleBase):
         self.ell = float(ell)
         self.incentive_sign = int(incentive_sign)
         self.temperature = float(temperature)
+        self.gap_scale = gap_scale
+        self.eval_switch = eval_switch
         self.register_buffer("training_step", torch.zeros((), dtype=torch.long))
         self.register_buffer("total_steps", torch.tensor(int(total_steps), dtype=torch.long))
         if critic_params is not None:
@@ -186,12 +245,19 @@ class HASTermination(TensorDictModuleBase):
     @classmethod
     def from_loss(cls, loss, mode: str = "adaptive", **kwargs) -> HASTermination:
         """Builds the termination on the online twin critics of a high-level SAC loss."""
+        kwargs.setdefault("gap_scale", getattr(loss, "gap_scale", None))
         return cls(
             mode,
             critic=loss.qvalue_network,
             critic_params=loss.qvalue_network_params,
             **kwargs,
         )
+
+    def beta_temperature(self) -> torch.Tensor | float:
+        """tau, times the running gap scale c when there is one."""
+        if self.gap_scale is None:
+            return self.temperature
+        return self.temperature * self.gap_scale.value()
 
     def _set_io_keys(self) -> None:
         k = self.tensor_keys
@@ -261,6 +327,7 @@ class HASTermination(TensorDictModuleBase):
             tensordict.set(k.beta, beta)
             return tensordict
         estimate = estimate.to(prev.dtype)
+        evaluating = exploration_type() in _EVAL_TYPES
         with torch.no_grad():
             if self.mode == "always":
                 beta = torch.ones_like(is_decision, dtype=prev.dtype)
@@ -272,15 +339,18 @@ class HASTermination(TensorDictModuleBase):
                     obs = tensordict.get(k.observation)
                     # Q(s, o+) and Q(s, o-) in one pass over both heads
                     q = self.q_value(torch.stack([obs, obs]), torch.stack([estimate, prev]))
-                    beta = switch_probability(q[0], q[1], self.temperature)
-                    if exploration_type() not in _EVAL_TYPES and self.eta > 0:
+                    beta = switch_probability(q[0], q[1], self.beta_temperature())
+                    if not evaluating and self.eta > 0:
                         beta = (beta + self.incentive()).clamp(0.0, 1.0)
             else:
                 beta = self.termination_network(tensordict.get(k.observation), prev)
             # the probability this step switched with: 1 at an episode's start, beta at
             # a decision, 0 in between
             beta = torch.where(is_init, 1.0, torch.where(is_decision, beta, 0.0))
-            switch = torch.rand_like(beta) < beta
+            if evaluating and self.eval_switch == "greedy":
+                switch = is_init | (beta > 0.5)
+            else:
+                switch = torch.rand_like(beta) < beta
         tensordict.set(k.option, torch.where(switch, estimate, prev))
         tensordict.set(k.switch, switch)
         tensordict.set(k.beta, beta)

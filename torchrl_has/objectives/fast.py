@@ -50,7 +50,6 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl_has.modules._nets import NormalHead, is_relu_mlp, relu_mlp_forward, stacked_linear_layers, stacked_mlp
 from torchrl_has.objectives.high_level import HighLevelSACLoss
 from torchrl_has.objectives.low_level import LowLevelSACLoss
-from torchrl_has.modules.termination import switch_probability
 
 
 class FastSACLoss:
@@ -201,7 +200,7 @@ class FastSACLoss:
                 x_prev = self._critic_input(td, nxt, td.get(self.action_key))
                 q = stacked_mlp(target_layers, torch.cat([x_plus, x_prev], 0)).min(0)[0]
                 q_plus, q_prev = q.chunk(2, 0)
-                beta = switch_probability(q_plus, q_prev, loss.temperature)
+                beta = loss.target_switch_probability(q_plus, q_prev)
                 next_value = (1 - beta) * q_prev + beta * (q_plus - alpha * next_log_prob)
             else:
                 q = stacked_mlp(target_layers, self._critic_input(td, nxt, next_action))

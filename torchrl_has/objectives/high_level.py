@@ -24,7 +24,7 @@ from torchrl.objectives import DiscreteSACLoss, SACLoss
 from torchrl.objectives.sac import compute_rsample_log_prob
 
 from torchrl_has import _keys
-from torchrl_has.modules.termination import call_heads, switch_probability
+from torchrl_has.modules.termination import GapScale, call_heads, switch_probability
 
 
 def bootstrap_target(loss, tensordict: TensorDictBase) -> torch.Tensor:
@@ -44,6 +44,9 @@ class HighLevelSACLoss(SACLoss):
         actor_network: the option policy (:func:`~torchrl_has.modules.make_option_policy`).
         qvalue_network: Q(s, o) reading the option under the ``action`` key (``"option"``).
         temperature: tau of beta in the target, > 0 (the acting termination's tau).
+        gap_scale: a :class:`~torchrl_has.modules.GapScale` for the scale-free beta =
+            sigmoid(gap / (tau c)); each target computation first merges its batch's gaps
+            |Q'(s',o+) - Q'(s',o_t)| into it. ``None``: beta = sigmoid(gap / tau).
         **kwargs: passed to ``SACLoss`` (``num_qvalue_nets``, ``target_entropy``,
             ``alpha_init``, ``action_spec``, ...).
 
@@ -74,7 +77,15 @@ class HighLevelSACLoss(SACLoss):
 
     default_keys = _AcceptedKeys
 
-    def __init__(self, actor_network, qvalue_network, *, temperature: float = 1.0, **kwargs):
+    def __init__(
+        self,
+        actor_network,
+        qvalue_network,
+        *,
+        temperature: float = 1.0,
+        gap_scale: GapScale | None = None,
+        **kwargs,
+    ):
         if not temperature > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
         kwargs.setdefault("delay_qvalue", True)
@@ -85,6 +96,7 @@ class HighLevelSACLoss(SACLoss):
             kwargs["target_entropy"] = -float(actor_network.spec[sample_key].shape[-1])
         super().__init__(actor_network, qvalue_network, **kwargs)
         self.temperature = float(temperature)
+        self.gap_scale = gap_scale
         # SACLoss takes the action key from the actor's sample key (o+); the critic is
         # trained on, and the actor loss evaluates it under, the activated option's key.
         self.set_keys(action=self.default_keys.action)
@@ -107,9 +119,16 @@ class HighLevelSACLoss(SACLoss):
             q_in.set(keys.action, tensordict.get(keys.action))
             q_prev = call_heads(self.qvalue_network, self.target_qvalue_network_params, q_in)
             q_prev = q_prev.get(keys.state_action_value).min(0)[0]
-            beta = switch_probability(q_plus, q_prev, self.temperature)
+            beta = self.target_switch_probability(q_plus, q_prev)
             log_prob = log_prob.reshape(q_plus.shape)
             return (1 - beta) * q_prev + beta * (q_plus - self._alpha * log_prob)
+
+    def target_switch_probability(self, q_plus: torch.Tensor, q_prev: torch.Tensor) -> torch.Tensor:
+        """beta of Eq. 4 in the target (no incentive); a gap scale first takes these gaps."""
+        if self.gap_scale is None:
+            return switch_probability(q_plus, q_prev, self.temperature)
+        self.gap_scale.update(q_plus - q_prev)
+        return switch_probability(q_plus, q_prev, self.temperature * self.gap_scale.value())
 
     def _compute_target_v2(self, tensordict: TensorDictBase) -> torch.Tensor:
         """y = R_t + gamma_H (1 - terminated) V(s_{t+k})  (Eqs. 2 and 6)."""

@@ -1,0 +1,118 @@
+"""HASAgent's wiring: which inputs each level reads, and the settings that choose them."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_has import _keys
+from torchrl_has.agent import HASAgent, HASConfig
+
+OBS, STATE, ACT, OPT = 7, 4, 3, 2  # observation = state (4) ++ goal (3)
+
+
+def _agent(**config) -> HASAgent:
+    torch.manual_seed(0)
+    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(16, 16), **config), obs_dim=OBS,
+                     state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
+    g = torch.Generator().manual_seed(5)
+    data = TensorDict({_keys.OBSERVATION: torch.randn(64, OBS, generator=g) * 3 + 1,
+                       _keys.STATE: torch.randn(64, STATE, generator=g) * 2 - 1,
+                       _keys.ACTION: torch.rand(64, ACT, generator=g) * 2 - 1}, [64])
+    data["next"] = data.select(_keys.OBSERVATION, _keys.STATE).apply(lambda x: x + 0.5)
+    agent.observe(data)  # non-trivial statistics, so each norm's own stats matter
+    return agent
+
+
+def _steps(goal: torch.Tensor) -> TensorDict:
+    """Four mid-option env steps (no decision) with a fixed state and option, ``goal`` varied."""
+    state = torch.linspace(-1, 1, 4 * STATE).reshape(4, STATE)
+    return TensorDict({
+        _keys.STATE: state,
+        _keys.OBSERVATION: torch.cat([state, goal.expand(4, 3)], -1),
+        _keys.PREV_OPTION: torch.tensor([[0.3, -0.5]]).expand(4, OPT).clone(),
+        _keys.OPTION_ESTIMATE: torch.zeros(4, OPT),
+        _keys.IS_DECISION: torch.zeros(4, 1, dtype=torch.bool),
+        _keys.IS_INIT: torch.zeros(4, 1, dtype=torch.bool),
+    }, [4])
+
+
+def _actions(agent, goal):
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        return agent.policy(_steps(goal))[_keys.ACTION]
+
+
+def test_goal_free_skills_ignore_the_goal():
+    agent = _agent(low_level_input="state")
+    assert agent.intra_policy.in_keys == [_keys.STATE_NORM, _keys.OPTION]
+    assert _keys.STATE_NORM in agent.low_loss.qvalue_network.in_keys
+    assert _keys.OBSERVATION_NORM not in agent.low_loss.qvalue_network.in_keys
+    a = _actions(agent, torch.tensor([0.1, 0.2, 0.3]))
+    torch.testing.assert_close(_actions(agent, torch.tensor([-2.0, 5.0, 0.0])), a, rtol=0, atol=0)
+    # the low level reads the state standardised with its own statistics
+    td = agent.state_norm(_steps(torch.zeros(3)))
+    torch.testing.assert_close(td[_keys.STATE_NORM], agent.state_norm.norm(td[_keys.STATE]))
+    # its replay batches keep the raw state (and next state) the norm is computed from
+    keys = agent.sample_keys()["low"]
+    assert _keys.STATE in keys and ("next", _keys.STATE) in keys
+
+
+def test_by_default_skills_see_the_goal():
+    agent = _agent()
+    assert agent.state_norm is None
+    assert agent.intra_policy.in_keys == [_keys.OBSERVATION_NORM, _keys.OPTION]
+    a = _actions(agent, torch.tensor([0.1, 0.2, 0.3]))
+    assert (_actions(agent, torch.tensor([-2.0, 5.0, 0.0])) - a).abs().max() > 1e-4
+
+
+def test_a_goal_free_low_level_update_runs_on_state_only_batches():
+    agent = _agent(low_level_input="state")
+    g = torch.Generator().manual_seed(2)
+    batch = TensorDict({
+        _keys.STATE: torch.randn(8, STATE, generator=g), _keys.ACTION: torch.rand(8, ACT, generator=g) * 2 - 1,
+        _keys.OPTION: torch.rand(8, OPT, generator=g) * 2 - 1,
+        "next": {_keys.STATE: torch.randn(8, STATE, generator=g), _keys.OPTION: torch.rand(8, OPT, generator=g),
+                 _keys.OPTION_END: torch.zeros(8, 1, dtype=torch.bool),
+                 _keys.TERMINATED: torch.zeros(8, 1, dtype=torch.bool),
+                 _keys.DONE: torch.zeros(8, 1, dtype=torch.bool)},
+    }, [8])
+    before = [p.clone() for p in agent.intra_policy.parameters()]
+    out = agent.update_low(batch)  # no observation (goal) key in the batch at all
+    assert all(k in out for k in ("loss_actor", "loss_qvalue", "intrinsic_reward"))
+    assert any((p - b).abs().max() > 0 for p, b in zip(agent.intra_policy.parameters(), before))
+
+
+def test_the_scale_free_switch_is_shared_by_acting_and_the_target():
+    agent = _agent(beta_scale="q_gap")
+    assert agent.termination.gap_scale is agent.high_loss.gap_scale
+    assert _agent().termination.gap_scale is None
+    # it is state: checkpoints carry it, and a fresh agent loads it
+    agent.high_loss.gap_scale.update(torch.tensor([0.25]))
+    fresh = _agent(beta_scale="q_gap")
+    fresh.load_state_dict(agent.state_dict())
+    assert fresh.termination.gap_scale.value().item() == pytest.approx(0.25)
+
+
+@pytest.mark.parametrize("setting, value", [("beta_scale", "gap"), ("eval_switch", "max"),
+                                            ("low_level_input", "goal")])
+def test_unknown_setting_values_are_refused_by_name(setting, value):
+    with pytest.raises(ValueError, match=f"{setting} must be one of"):
+        HASConfig(**{setting: value}).validate()
+
+
+def test_the_action_scale_shrinks_the_skills_action_box():
+    agent = _agent(low_level_action_scale=0.25)
+    td = _steps(torch.zeros(3))
+    td[_keys.OPTION] = td[_keys.PREV_OPTION]
+    with torch.no_grad():
+        # drive the mean far out: tanh saturates, the action sits at the shrunk bound
+        for p in agent.intra_policy.parameters():
+            p.fill_(5.0)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = agent.policy(td)[_keys.ACTION]
+    torch.testing.assert_close(action, torch.full_like(action, 0.25), atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match="low_level_action_scale"):
+        HASConfig(low_level_action_scale=0.0).validate()
