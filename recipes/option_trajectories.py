@@ -6,6 +6,10 @@ start state) for ``--steps`` env steps with the intra-option policy's mean actio
 the gripper's x-y path per option (the toy: the point's path) with a scatter of the option
 space on top giving the colours. Writes the PNG and an ``.npz`` of the options and paths.
 
+``--goal-shift G`` also holds the first 500 options (``--shift-steps`` steps) from the same
+start under G goals of the task's goal distribution and prints how far each end point moves
+when only the goal changes (0 for goal-free skills, ``low_level.input=state``).
+
 Example:
     MUJOCO_GL=egl python recipes/option_trajectories.py runs/sweeps/push/has_s0 --options 10000 --steps 6
 """
@@ -28,7 +32,11 @@ matplotlib.use("Agg")  # headless: files only
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from torchrl_has.analysis.options import option_trajectories, plot_option_trajectories  # noqa: E402
+from torchrl_has.analysis.options import (  # noqa: E402
+    goal_shift,
+    option_trajectories,
+    plot_option_trajectories,
+)
 from torchrl_has.train import load_trained  # noqa: E402
 
 
@@ -46,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--color", choices=("wheel", "rgb"), default="wheel",
                         help="colour of an option: wheel of o1, o2 or RGB of o1..o3")
     parser.add_argument("--chunk", type=int, default=500, help="options stepped together")
+    parser.add_argument("--goal-shift", type=int, default=0, metavar="G",
+                        help="also measure the end points' shift under G goals (0: off)")
+    parser.add_argument("--shift-steps", type=int, default=3, help="steps of the goal-shift test")
     parser.add_argument("--out", type=Path, default=None,
                         help="PNG path (default RUN_DIR/figures/option_trajectories.png)")
     args = parser.parse_args(argv)
@@ -67,6 +78,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{traj.seconds:.1f} s ({steps_per_s:.0f} env steps/s)")
     print(f"  end-point distance from the start: mean {spread.mean():.4f}, max {spread.max():.4f}")
     print(f"written: {out}, {out.with_suffix('.npz')}")
+    if args.goal_shift:
+        shift = goal_shift(cfg, agent, n_options=min(500, args.options), steps=args.shift_steps,
+                           n_goals=args.goal_shift, seed=args.seed, chunk=args.chunk)
+        print(f"  goal shift ({args.goal_shift} goals, {args.shift_steps} steps): end point moves "
+              f"{shift.shift.mean():.4f} on average (max {shift.shift.max():.4f}); the end points "
+              f"lie {shift.reach.mean():.4f} from the start")
     return 0
 
 

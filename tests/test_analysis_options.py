@@ -209,6 +209,10 @@ def test_recipes(pm_run, tmp_path, capsys):
     data = np.load(out.with_suffix(".npz"))
     assert data["paths"].shape == (150, 4, 2)
     assert "150 options x 3 steps" in capsys.readouterr().out
+    assert option_trajectories_recipe.main(
+        [str(pm_run), "--options", "20", "--steps", "2", "--out", str(tmp_path / "t2.png"),
+         "--goal-shift", "3", "--shift-steps", "2"]) == 0
+    assert "goal shift (3 goals, 2 steps): end point moves" in capsys.readouterr().out
 
     out = tmp_path / "path.png"
     assert task_path_recipe.main([str(pm_run), "--seed", "4", "--goal", "0.5,-0.5", "--out", str(out)]) == 0
