@@ -55,6 +55,7 @@ scheduler:
 low_level:
   input: observation        # observation (state ++ goal) | state (goal-free skills)
   action_scale: 1.0         # the intra-option policy acts in this fraction of the action box
+  alpha: null               # null: entropy coefficient tuned (from optim.alpha_init); a number: fixed
 
 discriminator:
   input: state              # state | state_action | state_difference

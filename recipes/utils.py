@@ -30,6 +30,7 @@ def make_train_config(cfg: DictConfig) -> TrainConfig:
         discriminator_learn_std=cfg.discriminator.learn_std,
         low_level_input=cfg.low_level.input,
         low_level_action_scale=cfg.low_level.action_scale,
+        low_level_alpha=cfg.low_level.alpha,
         hidden=tuple(cfg.network.hidden),
         gamma_high=cfg.optim.gamma_high,
         gamma_low=cfg.optim.gamma_low,

@@ -116,3 +116,13 @@ def test_the_action_scale_shrinks_the_skills_action_box():
     torch.testing.assert_close(action, torch.full_like(action, 0.25), atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="low_level_action_scale"):
         HASConfig(low_level_action_scale=0.0).validate()
+
+
+def test_a_fixed_low_level_alpha_stays_put_and_the_high_level_keeps_tuning():
+    agent = _agent(low_level_alpha=0.01)
+    assert agent.low_loss._alpha.item() == pytest.approx(0.01)
+    assert not any(p is agent.low_loss.log_alpha for p in agent.low_loss.parameters())
+    assert any(p is agent.high_loss.log_alpha for p in agent.high_loss.parameters())
+    assert _agent().low_loss._alpha.item() == pytest.approx(0.1)  # alpha_init, tuned
+    with pytest.raises(ValueError, match="low_level_alpha"):
+        HASConfig(low_level_alpha=0.0).validate()

@@ -75,6 +75,10 @@ class HASConfig:
         low_level_input: what the intra-option policy and its critic see besides the
             option: ``"observation"`` (state and goal) or ``"state"`` (the goal-free
             state, as the discriminator; the low level's reward ignores the goal).
+        low_level_alpha: ``None``: the low level's entropy coefficient is tuned to SAC's
+            target entropy from ``alpha_init``; a number: it is fixed there (HIDIO's
+            low level uses a fixed 0.01), so the skills' action noise does not grow
+            while the discriminator sharpens.
         low_level_action_scale: the intra-option policy acts in this fraction of the
             env's action box, around its centre (1: the whole box). It bounds how far a
             skill moves per step.
@@ -100,6 +104,7 @@ class HASConfig:
     discriminator_input: str = "state"
     discriminator_learn_std: bool = True
     low_level_input: str = "observation"
+    low_level_alpha: float | None = None
     low_level_action_scale: float = 1.0
     hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
     gamma_high: float = 0.99
@@ -135,6 +140,8 @@ class HASConfig:
                 f"beta_scale={self.beta_scale!r} scales Eq. 4's Q gap: it needs "
                 f"termination='adaptive', got {self.termination!r}"
             )
+        if self.low_level_alpha is not None and not self.low_level_alpha > 0:
+            raise ValueError(f"low_level_alpha must be > 0 or None, got {self.low_level_alpha}")
         if not 0.0 < self.low_level_action_scale <= 1.0:
             raise ValueError(
                 f"low_level_action_scale must be in (0, 1], got {self.low_level_action_scale}"
@@ -265,7 +272,8 @@ class HASAgent(OptimizersMixin, nn.Module):
                 extra_keys=[_keys.OPTION], extra_dim=n,
             ),
             action_spec=low_spec,
-            alpha_init=config.alpha_init,
+            alpha_init=config.alpha_init if config.low_level_alpha is None else config.low_level_alpha,
+            fixed_alpha=config.low_level_alpha is not None,
         )
         self.low_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_low)
 
