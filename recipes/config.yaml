@@ -49,16 +49,16 @@ scheduler:
   ell: 0.4                  # its duration as a fraction of training
   incentive_sign: -1        # -1: the printed sign of Eq. 8; +1: the other reading
   beta_temperature: 1.0     # tau of Eq. 4: beta = sigmoid((Q+ - Q-) / tau)
-  beta_scale: none          # none (the paper's Eq. 4) | q_gap (gap / running mean |gap|: scale-free)
+  beta_scale: q_gap         # q_gap (gap / running mean |gap|: scale-free) | none (the paper's Eq. 4 at tau 1)
   xi: 0.01                  # HAS-CO termination margin
 
 low_level:
-  input: observation        # observation (state ++ goal) | state (goal-free skills)
-  action_scale: 1.0         # the intra-option policy acts in this fraction of the action box
+  input: state              # state (goal-free skills) | observation (state ++ goal)
+  action_scale: 0.5         # the intra-option policy acts in this fraction of the action box
   alpha: null               # null: entropy coefficient tuned (from optim.alpha_init); a number: fixed
 
 discriminator:
-  input: state              # state | state_action | state_difference
+  input: state_difference   # state_difference (s' - s) | state (s') | state_action (s', a)
   learn_std: true
 
 her:                        # hindsight goal relabelling; off for the paper's variants

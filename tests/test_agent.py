@@ -46,7 +46,8 @@ def _actions(agent, goal):
 
 
 def test_goal_free_skills_ignore_the_goal():
-    agent = _agent(low_level_input="state")
+    agent = _agent()  # the default
+    assert agent.config.low_level_input == "state"
     assert agent.intra_policy.in_keys == [_keys.STATE_NORM, _keys.OPTION]
     assert _keys.STATE_NORM in agent.low_loss.qvalue_network.in_keys
     assert _keys.OBSERVATION_NORM not in agent.low_loss.qvalue_network.in_keys
@@ -60,8 +61,8 @@ def test_goal_free_skills_ignore_the_goal():
     assert _keys.STATE in keys and ("next", _keys.STATE) in keys
 
 
-def test_by_default_skills_see_the_goal():
-    agent = _agent()
+def test_skills_that_read_the_observation_see_the_goal():
+    agent = _agent(low_level_input="observation")
     assert agent.state_norm is None
     assert agent.intra_policy.in_keys == [_keys.OBSERVATION_NORM, _keys.OPTION]
     a = _actions(agent, torch.tensor([0.1, 0.2, 0.3]))
@@ -86,12 +87,12 @@ def test_a_goal_free_low_level_update_runs_on_state_only_batches():
 
 
 def test_the_scale_free_switch_is_shared_by_acting_and_the_target():
-    agent = _agent(beta_scale="q_gap")
+    agent = _agent()  # the default
     assert agent.termination.gap_scale is agent.high_loss.gap_scale
-    assert _agent().termination.gap_scale is None
+    assert _agent(beta_scale="none").termination.gap_scale is None
     # it is state: checkpoints carry it, and a fresh agent loads it
     agent.high_loss.gap_scale.update(torch.tensor([0.25]))
-    fresh = _agent(beta_scale="q_gap")
+    fresh = _agent()
     fresh.load_state_dict(agent.state_dict())
     assert fresh.termination.gap_scale.value().item() == pytest.approx(0.25)
 
@@ -126,3 +127,18 @@ def test_a_fixed_low_level_alpha_stays_put_and_the_high_level_keeps_tuning():
     assert _agent().low_loss._alpha.item() == pytest.approx(0.1)  # alpha_init, tuned
     with pytest.raises(ValueError, match="low_level_alpha"):
         HASConfig(low_level_alpha=0.0).validate()
+
+
+def test_a_batched_envs_action_spec_gives_one_envs_box_and_target_entropy():
+    # a 3-env batch's spec is [3, ACT]; SAC's target entropy is -ACT, not -3 * ACT
+    torch.manual_seed(0)
+    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(8,), low_level_action_scale=0.5), obs_dim=OBS,
+                     state_dim=STATE, action_spec=Bounded(-2.0, 2.0, shape=(3, ACT)))
+    assert agent.low_loss.target_entropy.item() == -ACT
+    td = _steps(torch.zeros(3))
+    with torch.no_grad():
+        for p in agent.intra_policy.parameters():
+            p.fill_(5.0)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = agent.policy(td)[_keys.ACTION]
+    torch.testing.assert_close(action, torch.full_like(action, 1.0), atol=1e-4, rtol=0)  # 0.5 x 2

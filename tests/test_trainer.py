@@ -257,3 +257,15 @@ def test_a_fetch_her_run_drops_the_held_rows_of_the_restarted_episodes(tmp_path)
     # the first episode (steps 0-49) and the first after the resume (75-124) are stored
     # whole; 125-149 wait for their episode's end
     assert (len(rb), rb.pending) == (100, 25)
+
+
+def test_a_checkpoint_config_without_the_newer_settings_rebuilds_the_agent_it_was():
+    from torchrl_has.train import config_from_dict
+
+    saved = dataclasses.asdict(TrainConfig())
+    for name in ("beta_scale", "eval_switch", "low_level_input", "low_level_alpha", "low_level_action_scale"):
+        saved["agent"].pop(name)
+    agent = config_from_dict(saved).agent
+    assert (agent.beta_scale, agent.low_level_input, agent.low_level_action_scale) == ("none", "observation", 1.0)
+    # a config that has them keeps its own
+    assert config_from_dict(dataclasses.asdict(TrainConfig())).agent == TrainConfig().agent

@@ -53,7 +53,9 @@ from torchrl_has.objectives import (
 
 @dataclass
 class HASConfig:
-    """The settings of a HAS agent; defaults are the paper's where it gives them.
+    """The settings of a HAS agent; defaults are the paper's where it gives them, and
+    measured choices where it does not (``docs/RESULTS.md``: goal-free skills, the
+    state-difference discriminator, the halved skill action box, the scale-free switch).
 
     Attributes:
         option_dim: option dimension n (number of options N when ``discrete``).
@@ -98,14 +100,14 @@ class HASConfig:
     ell: float = 0.4
     incentive_sign: int = -1
     beta_temperature: float = 1.0
-    beta_scale: str = "none"
+    beta_scale: str = "q_gap"
     eval_switch: str = "sample"
     xi: float = 0.01
-    discriminator_input: str = "state"
+    discriminator_input: str = "state_difference"
     discriminator_learn_std: bool = True
-    low_level_input: str = "observation"
+    low_level_input: str = "state"
     low_level_alpha: float | None = None
-    low_level_action_scale: float = 1.0
+    low_level_action_scale: float = 0.5
     hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
     gamma_high: float = 0.99
     gamma_low: float = 0.99
@@ -420,12 +422,18 @@ class HASAgent(OptimizersMixin, nn.Module):
 
 
 def scaled_box(spec: Bounded, scale: float) -> Bounded:
-    """The box ``spec`` shrunk by ``scale`` around its centre (``spec`` itself at 1)."""
-    if scale == 1.0:
-        return spec
-    low, high = spec.space.low, spec.space.high
+    """One env's action box of ``spec``, shrunk by ``scale`` around its centre.
+
+    A batched env's spec carries its env dims (``[num_envs, A]``); the policy's bounds and
+    SAC's target entropy (-A) are those of one env's action, so the box is unbatched here.
+    """
+    dim = spec.shape[-1]
+    low, high = spec.space.low.reshape(-1, dim), spec.space.high.reshape(-1, dim)
+    if not (torch.equal(low, low[:1].expand_as(low)) and torch.equal(high, high[:1].expand_as(high))):
+        raise ValueError("the envs of a batch have different action boxes")
+    low, high = low[0], high[0]
     centre, half = (high + low) / 2, (high - low) / 2 * scale
-    return Bounded(centre - half, centre + half, shape=spec.shape, dtype=spec.dtype, device=spec.device)
+    return Bounded(centre - half, centre + half, shape=(dim,), dtype=spec.dtype, device=spec.device)
 
 
 def adam(params, lr: float) -> torch.optim.Adam:

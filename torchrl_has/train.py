@@ -576,9 +576,20 @@ class Trainer:
         return trainer
 
 
+# HASConfig fields added after checkpoints of this version were first written, with the
+# behaviour those checkpoints were trained with (a newer default would rebuild another agent)
+_LEGACY_AGENT_FIELDS = {
+    "beta_scale": "none",
+    "eval_switch": "sample",
+    "low_level_input": "observation",
+    "low_level_alpha": None,
+    "low_level_action_scale": 1.0,
+}
+
+
 def config_from_dict(d: dict) -> TrainConfig:
     d = dict(d)
-    agent = dict(d.pop("agent"))
+    agent = {**_LEGACY_AGENT_FIELDS, **d.pop("agent")}
     agent["hidden"] = tuple(agent["hidden"])
     her = HERConfig(**d.pop("her", {}))
     return TrainConfig(**d, agent=HASConfig(**agent), her=her)

@@ -5,3 +5,4 @@ variant_name: has_co
 scheduler:
   discrete: true
   termination: learned
+  beta_scale: none          # beta' comes from the termination network
