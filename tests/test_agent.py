@@ -90,6 +90,8 @@ def test_the_scale_free_switch_is_shared_by_acting_and_the_target():
     agent = _agent()  # the default
     assert agent.termination.gap_scale is agent.high_loss.gap_scale
     assert _agent(beta_scale="none").termination.gap_scale is None
+    # static scheduling has no beta to scale: the setting is inert there
+    assert _agent(termination="always").high_loss.gap_scale is None
     # it is state: checkpoints carry it, and a fresh agent loads it
     agent.high_loss.gap_scale.update(torch.tensor([0.25]))
     fresh = _agent()

@@ -63,7 +63,7 @@ def _plain_rollout(task: str, agent, option: torch.Tensor, steps: int, seed: int
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             td.set(_keys.OPTION, option)
-            agent.obs_norm(td)
+            agent.normalize(td)
             agent.intra_policy(td)
             td = env.step(td)
             states.append(td.get(("next", _keys.STATE)))

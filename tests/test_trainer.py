@@ -190,7 +190,6 @@ def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path)
         (["scheduler.termination=adaptive", "scheduler.discrete=true"], "discrete"),
         (["algorithm=dqn"], "algorithm"),
         (["scheduler.beta_scale=gap"], "beta_scale must be one of"),
-        (["variant=has_dynamic", "scheduler.beta_scale=q_gap"], "beta_scale.*adaptive"),
         (["eval.switch=max"], "eval_switch must be one of"),
         (["low_level.input=goal"], "low_level_input must be one of"),
         (["variant=has_her", "her.low_level=true", "low_level.input=state"], "her.low_level"),

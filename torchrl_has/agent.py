@@ -68,7 +68,8 @@ class HASConfig:
         beta_scale: ``"none"``: beta = sigmoid((Q+ - Q-)/tau), the paper's at tau = 1;
             ``"q_gap"``: the gap is divided by a running mean of |Q+ - Q-| too
             (:class:`~torchrl_has.modules.GapScale`), a reading of Eq. 4 that does not
-            depend on the reward's scale.
+            depend on the reward's scale. Only the adaptive termination has a beta to
+            scale: with ``"always"`` or ``"learned"`` the setting has no effect.
         eval_switch: ``"sample"``: evaluation switches with probability beta;
             ``"greedy"``: iff beta > 0.5.
         xi: HAS-CO's termination margin.
@@ -137,11 +138,6 @@ class HASConfig:
         ):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-        if self.beta_scale != "none" and self.termination != "adaptive":
-            raise ValueError(
-                f"beta_scale={self.beta_scale!r} scales Eq. 4's Q gap: it needs "
-                f"termination='adaptive', got {self.termination!r}"
-            )
         if self.low_level_alpha is not None and not self.low_level_alpha > 0:
             raise ValueError(f"low_level_alpha must be > 0 or None, got {self.low_level_alpha}")
         if not 0.0 < self.low_level_action_scale <= 1.0:
@@ -255,7 +251,9 @@ class HASAgent(OptimizersMixin, nn.Module):
                 self.option_policy,
                 make_critic(obs_dim, n, hidden=hidden, input_key=_keys.OPTION),
                 temperature=config.beta_temperature,
-                gap_scale=GapScale() if config.beta_scale == "q_gap" else None,
+                gap_scale=(
+                    GapScale() if config.beta_scale == "q_gap" and config.termination == "adaptive" else None
+                ),
                 alpha_init=config.alpha_init,
             )
             self.termination = HASTermination.from_loss(
@@ -354,6 +352,13 @@ class HASAgent(OptimizersMixin, nn.Module):
             high += self.termination_loss.in_keys
         return {"low": list(dict.fromkeys([*raw_inputs(self._low_norm()), *low])),
                 "high": list(dict.fromkeys([*raw_inputs(self.obs_norm), *high]))}
+
+    def normalize(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes every standardised input the networks read (``observation_norm``, and
+        ``state_norm`` for goal-free skills), at the root and in ``"next"``."""
+        for norm in self._norms():
+            norm(tensordict)
+        return tensordict
 
     def _norms(self) -> list[ObservationNorm]:
         return [self.obs_norm] if self.state_norm is None else [self.obs_norm, self.state_norm]

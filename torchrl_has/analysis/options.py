@@ -141,15 +141,14 @@ def _intra_actions(agent, observation: torch.Tensor, option: torch.Tensor,
 
     ``state``: the goal-free state (what goal-free skills read); by default the leading
     part of the observation (``make_env``'s observation is ``cat(state, goal)``)."""
-    if state is None and getattr(agent, "state_norm", None) is not None:
+    if state is None and agent.state_norm is not None:
         state = observation[..., : agent.state_norm.norm.mean.shape[-1]]
     td = TensorDict({_keys.OBSERVATION: observation, _keys.OPTION: option},
                     batch_size=observation.shape[:1])
     if state is not None:
         td.set(_keys.STATE, state)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        for norm in agent._norms():
-            norm(td)
+        agent.normalize(td)
         agent.intra_policy(td)
     return td.get(_keys.ACTION)
 
