@@ -14,8 +14,13 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/pip install --quiet -e ".[test]"
 	touch $@
 
+# The default run shows HAS learning within minutes: hindsight relabelling of the high level on
+# FetchReach (HAS without relabelling needs more than 30k steps there; docs/RESULTS.md).
+# ARGS come after these, so any of them can be overridden (e.g. ARGS="variant=has").
+TRAIN_DEFAULTS ?= variant=has_her collector.total_frames=10000
+
 train: $(BIN)/.installed
-	MUJOCO_GL=egl $(BIN)/python recipes/train.py $(ARGS)
+	MUJOCO_GL=egl $(BIN)/python recipes/train.py $(TRAIN_DEFAULTS) $(ARGS)
 
 test: $(BIN)/.installed
 	MUJOCO_GL=egl OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q $(ARGS)

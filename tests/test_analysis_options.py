@@ -32,18 +32,6 @@ sys.path.insert(0, str(ROOT / "recipes"))
 import option_trajectories as option_trajectories_recipe  # noqa: E402
 import task_path as task_path_recipe  # noqa: E402
 
-TINY = dict(total_frames=96, frames_per_batch=12, num_envs=2, warmup_frames=24, batch_size=8,
-            buffer_size=1000, eval_interval=2, eval_episodes=2, eval_envs=2)
-
-
-@pytest.fixture(scope="module")
-def pm_run(tmp_path_factory) -> Path:
-    """A real (tiny) HAS training run on the toy, with its checkpoint."""
-    run_dir = tmp_path_factory.mktemp("pm_run")
-    train(TrainConfig(task="PointMass", agent=HASConfig(option_dim=2, hidden=(8,)), **TINY), run_dir)
-    return run_dir
-
-
 def _untrained(task: str, option_dim: int = 3, **agent_kwargs):
     cfg = TrainConfig(task=task, agent=HASConfig(option_dim=option_dim, hidden=(16,), **agent_kwargs))
     env = make_train_env(cfg, seed=0, num_envs=1)
