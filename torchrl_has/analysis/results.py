@@ -51,15 +51,18 @@ def write_results(runs: list[dict], out_dir: str | Path) -> dict[str, Path]:
         writer.writeheader()
         writer.writerows(rows)
     lines = [
-        "| task | variant | seeds | env steps | success rate | terminal success rate | frames/s |",
-        "|---|---|---|---|---|---|---|",
+        "| task | variant | seeds | env steps | success rate | terminal success rate | final success rate "
+        "| frames/s | wall clock s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['task']} | {r['variant']} | {r['seeds']} | {r['frames']} | "
             f"{r['mean_success_rate']:.2f} ± {r['mean_success_rate_std']:.2f} | "
             f"{r['terminal_success_rate']:.2f} ± {r['terminal_success_rate_std']:.2f} | "
-            f"{r['fps']:.1f} ± {r['fps_std']:.1f} |"
+            f"{r['final_success_rate']:.2f} ± {r['final_success_rate_std']:.2f} | "
+            f"{r['fps']:.1f} ± {r['fps_std']:.1f} | "
+            f"{r['wall_clock_s']:.0f} ± {r['wall_clock_s_std']:.0f} |"
         )
     paths["md"].write_text("\n".join(lines) + "\n")
     with open(paths["curves"], "w", newline="") as f:

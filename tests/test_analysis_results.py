@@ -1,0 +1,34 @@
+"""Results tables from run summaries: per variant, mean and std over seeds, by hand."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from torchrl_has.analysis.results import load_summaries, results_table, write_results
+
+
+def _summary(variant, seed, mean, terminal, final, fps, wall):
+    return {"variant": variant, "task": "FetchReach", "seed": seed, "frames": 3000,
+            "mean_success_rate": mean, "terminal_success_rate": terminal, "final_success_rate": final,
+            "fps": fps, "wall_clock_s": wall,
+            "evals": [{"frames": 3000, "eval/success_rate": final, "eval/return": -1.0}]}
+
+
+def test_rows_are_means_and_sample_stds_over_seeds(tmp_path):
+    for seed, (m, t, f, fps, wall) in enumerate([(0.2, 0.5, 0.4, 50.0, 60.0), (0.4, 0.9, 1.0, 70.0, 40.0)]):
+        d = tmp_path / f"has_s{seed}"
+        d.mkdir()
+        (d / "summary.json").write_text(json.dumps(_summary("has", seed, m, t, f, fps, wall)))
+    (tmp_path / "sac_s0").mkdir()
+    (tmp_path / "sac_s0" / "summary.json").write_text(json.dumps(_summary("sac", 0, 1.0, 1.0, 1.0, 80.0, 30.0)))
+    runs = load_summaries(tmp_path)
+    assert [(r["variant"], r["seed"]) for r in runs] == [("has", 0), ("has", 1), ("sac", 0)]
+    has, sac = results_table(runs)
+    assert has["seeds"] == 2 and has["terminal_success_rate"] == pytest.approx(0.7)
+    assert has["terminal_success_rate_std"] == pytest.approx(0.2828427, abs=1e-6)  # |0.9 - 0.5| / sqrt 2
+    assert has["wall_clock_s"] == pytest.approx(50.0) and sac["fps_std"] == 0.0
+    md = write_results(runs, tmp_path / "out")["md"].read_text().splitlines()
+    assert md[0].endswith("| final success rate | frames/s | wall clock s |")
+    assert md[2] == "| FetchReach | has | 2 | 3000 | 0.30 ± 0.14 | 0.70 ± 0.28 | 0.70 ± 0.42 | 60.0 ± 14.1 | 50 ± 14 |"
