@@ -17,7 +17,7 @@ $(BIN)/.installed: pyproject.toml
 # The default run shows HAS learning within minutes: hindsight relabelling of the high level on
 # FetchReach (HAS without relabelling needs more than 30k steps there; docs/RESULTS.md).
 # ARGS come after these, so any of them can be overridden (e.g. ARGS="variant=has").
-TRAIN_DEFAULTS ?= variant=has_her collector.total_frames=10000
+TRAIN_DEFAULTS ?= variant=has_her collector.total_frames=15000
 
 train: $(BIN)/.installed
 	MUJOCO_GL=egl $(BIN)/python recipes/train.py $(TRAIN_DEFAULTS) $(ARGS)
