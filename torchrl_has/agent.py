@@ -38,9 +38,6 @@ from torchrl_has.modules import (
 from torchrl_has.data import TransitionBuilder
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.modules.termination import EVAL_SWITCHES, MODES, GapScale
-
-BETA_SCALES = ("none", "q_gap")
-LOW_LEVEL_INPUTS = ("observation", "state")
 from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
 from torchrl_has.objectives import (
     DiscreteHighLevelSACLoss,
@@ -49,6 +46,9 @@ from torchrl_has.objectives import (
     LowLevelSACLoss,
     TerminationLoss,
 )
+
+BETA_SCALES = ("none", "q_gap")
+LOW_LEVEL_INPUTS = ("observation", "state")
 
 
 @dataclass
@@ -319,9 +319,8 @@ class HASAgent(OptimizersMixin, nn.Module):
     # --- data statistics --------------------------------------------------------------------
     def observe(self, batch: TensorDictBase) -> None:
         """Adds a collected batch of env steps to the running input statistics."""
-        self.obs_norm.update(batch)
-        if self.state_norm is not None:
-            self.state_norm.update(batch)
+        for norm in self._norms():
+            norm.update(batch)
         self.discriminator.update_norm(batch)
 
     def set_training_step(self, step: int) -> None:

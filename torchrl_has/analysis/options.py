@@ -136,17 +136,10 @@ def _positions(state: np.ndarray, task: str) -> np.ndarray:
 # --- acting ------------------------------------------------------------------------------------
 @torch.no_grad()
 def _intra_actions(agent, observation: torch.Tensor, option: torch.Tensor,
-                   state: torch.Tensor | None = None) -> torch.Tensor:
-    """The intra-option policy's mean action for each (observation, option) row.
-
-    ``state``: the goal-free state (what goal-free skills read); by default the leading
-    part of the observation (``make_env``'s observation is ``cat(state, goal)``)."""
-    if state is None and agent.state_norm is not None:
-        state = observation[..., : agent.state_norm.norm.mean.shape[-1]]
-    td = TensorDict({_keys.OBSERVATION: observation, _keys.OPTION: option},
+                   state: torch.Tensor) -> torch.Tensor:
+    """The intra-option policy's mean action for each row (goal-free skills read ``state``)."""
+    td = TensorDict({_keys.OBSERVATION: observation, _keys.STATE: state, _keys.OPTION: option},
                     batch_size=observation.shape[:1])
-    if state is not None:
-        td.set(_keys.STATE, state)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         agent.normalize(td)
         agent.intra_policy(td)
@@ -481,14 +474,12 @@ def goal_shift(
             env.close()
         goals.append(g)
     options = sample_options(agent, n_options, generator=torch.Generator().manual_seed(seed))
-    ends = np.stack([
-        option_trajectories(cfg, agent, steps=steps, seed=seed, goal=g, chunk=chunk,
-                            options=options).positions[:, -1]
-        for g in goals
-    ])
+    positions = [option_trajectories(cfg, agent, steps=steps, seed=seed, goal=g, chunk=chunk,
+                                     options=options).positions for g in goals]
+    ends = np.stack([p[:, -1] for p in positions])
     pairs = [(a, b) for a in range(n_goals) for b in range(a + 1, n_goals)]
     shift = np.mean([np.linalg.norm(ends[a] - ends[b], axis=-1) for a, b in pairs], axis=0)
-    start = option_trajectories(cfg, agent, steps=1, seed=seed, options=options[:1]).positions[0, 0]
+    start = positions[0][0, 0]  # every path starts at the reset's position, whatever the goal
     reach = np.linalg.norm(ends.mean(0) - start, axis=-1)
     return GoalShift(task=task, goals=np.stack(goals), end_points=ends, shift=shift, reach=reach,
                      steps=steps)
