@@ -5,8 +5,10 @@
 
 Each run gets ``<out>/<variant>_s<seed>/`` (its own log in ``stdout.log``); at most
 ``--jobs`` run at once (one thread each: on a 2-core machine, 2). A run that already has a
-``summary.json`` is skipped and one with only a checkpoint is resumed, so re-running the
-same command after an interruption finishes the sweep. At the end ``results.csv``,
+``summary.json`` is skipped and one with only a checkpoint is resumed (with its own
+settings), so re-running the same command after an interruption finishes the sweep. A run
+stopped by SIGINT/SIGTERM is reported as stopped and resumable, not as finished; the sweep
+then exits with 1, as it does when a run fails. At the end ``results.csv``,
 ``results.md`` (per variant: success rate and terminal success rate, mean ± std over
 seeds) and ``curves.csv`` (per-seed evaluation curves) are written to ``--out``.
 """
@@ -14,14 +16,45 @@ seeds) and ``curves.csv`` (per-seed evaluation curves) are written to ``--out``.
 from __future__ import annotations
 
 import argparse
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from torchrl_has.analysis.results import load_summaries, write_results
+from torchrl_has.checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT
 
 HERE = Path(__file__).resolve().parent
+# train.py's exit codes after SIGINT / SIGTERM (128 + the signal), and the signals that
+# could kill it before its handler is installed
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STOPPED_CODES = tuple(128 + s for s in STOP_SIGNALS)
+
+
+def _run_all(pending, running, stopped, failed, jobs: int) -> None:
+    """Starts the pending runs, at most ``jobs`` at once, and sorts them as they end."""
+    while pending or running:
+        while pending and len(running) < jobs:
+            run_dir, cmd = pending.pop(0)
+            run_dir.mkdir(parents=True, exist_ok=True)
+            log = open(run_dir / "stdout.log", "a")
+            print(f"start: {' '.join(cmd[1:])}")
+            running.append((run_dir, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))
+        time.sleep(1.0)
+        for item in list(running):
+            run_dir, proc = item
+            if proc.poll() is not None:
+                running.remove(item)
+                code = proc.returncode
+                if code == 0:
+                    print(f"finished: {run_dir}")
+                elif code in STOPPED_CODES or -code in STOP_SIGNALS:
+                    print(f"stopped ({code}), resumable: {run_dir}")
+                    stopped.append(run_dir)
+                else:
+                    print(f"FAILED ({code}): {run_dir}")
+                    failed.append(run_dir)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,38 +82,38 @@ def main(argv: list[str] | None = None) -> int:
             if (run_dir / "summary.json").exists():
                 print(f"done already: {run_dir}")
                 continue
-            cmd = [sys.executable, str(HERE / "train.py"), f"variant={variant}", f"seed={seed}",
-                   f"hydra.run.dir={run_dir}", *args.overrides]
-            if (run_dir / "checkpoint.pt").exists():
-                cmd.append(f"resume={run_dir}")
+            if any((run_dir / name).exists() for name in (CHECKPOINT, PREVIOUS_CHECKPOINT)):
+                # a resume continues the run with its own settings
+                cmd = [sys.executable, str(HERE / "train.py"), f"resume={run_dir}"]
+            else:
+                cmd = [sys.executable, str(HERE / "train.py"), f"variant={variant}",
+                       f"seed={seed}", f"hydra.run.dir={run_dir}", *args.overrides]
             pending.append((run_dir, cmd))
 
     running: list[tuple[Path, subprocess.Popen]] = []
-    failed = []
-    while pending or running:
-        while pending and len(running) < args.jobs:
-            run_dir, cmd = pending.pop(0)
-            run_dir.mkdir(parents=True, exist_ok=True)
-            log = open(run_dir / "stdout.log", "a")
-            print(f"start: {' '.join(cmd[1:])}")
-            running.append((run_dir, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))
-        time.sleep(1.0)
-        for item in list(running):
-            run_dir, proc = item
-            if proc.poll() is not None:
-                running.remove(item)
-                status = "finished" if proc.returncode == 0 else f"FAILED ({proc.returncode})"
-                print(f"{status}: {run_dir}")
-                if proc.returncode:
-                    failed.append(run_dir)
+    failed, stopped = [], []
+    try:
+        _run_all(pending, running, stopped, failed, args.jobs)
+    except KeyboardInterrupt:
+        # Ctrl-C reaches the runs too: each stops after its batch with a checkpoint
+        print("interrupted: waiting for the running runs to write their checkpoints")
+        for run_dir, proc in running:
+            proc.wait()
+            print(f"stopped ({proc.returncode}), resumable: {run_dir}")
+            stopped.append(run_dir)
+        return 130
 
     runs = load_summaries(out)
     if runs:
         paths = write_results(runs, out)
         print(paths["md"].read_text())
         print(f"written: {', '.join(str(p) for p in paths.values())}")
+    if stopped:
+        print(f"{len(stopped)} run(s) stopped by a signal with their checkpoint; the same "
+              f"command resumes them: {[str(f) for f in stopped]}")
     if failed:
         print(f"{len(failed)} run(s) failed; see stdout.log in: {[str(f) for f in failed]}")
+    if failed or stopped:
         return 1
     return 0
 

@@ -7,12 +7,17 @@
 
 A run directory holds CSV scalars, a wandb run (offline unless ``logger.wandb_mode=online``),
 the resolved config (``.hydra/config.yaml``), ``checkpoint.pt`` (every
-``checkpoint.interval`` iterations and on Ctrl-C/SIGTERM) and ``summary.json``.
+``checkpoint.interval`` iterations and on Ctrl-C/SIGTERM; the one before it is kept as
+``checkpoint.prev.pt``) and ``summary.json``.
+
+A resume continues the run with the settings it was started with. It may change only
+``collector.total_frames`` (to extend the run), ``checkpoint.interval`` and the logger's
+backends, mode and project; any other override is refused by name. A run stopped by SIGINT
+or SIGTERM exits with 130 or 143 after writing its checkpoint; a bad setting exits with 2.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from pathlib import Path
@@ -24,23 +29,49 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import hydra  # noqa: E402
 import torch  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 from utils import Loggers, make_train_config, write_summary  # noqa: E402
 
+from torchrl_has.checkpoint import CheckpointError  # noqa: E402
+from torchrl_has.settings import ConfigError  # noqa: E402
 from torchrl_has.train import Trainer, TrainingStopped  # noqa: E402
 
 
-@hydra.main(config_path=".", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> dict | None:
+# What a resume may change: the budget (to extend the run), checkpoint cadence and logging.
+# Anything else would make the checkpoint's run another one.
+RESUMABLE_KEYS = ("collector.total_frames", "checkpoint.interval", "logger.backends",
+                  "logger.wandb_mode", "logger.project")
+
+
+def resume_config(run_dir: Path, overrides: list[str]) -> DictConfig:
+    """The run's own config (``.hydra/config.yaml``) with the overrides a resume allows."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    saved = run_dir / ".hydra" / "config.yaml"
+    if not saved.exists():
+        raise ConfigError("resume", str(run_dir), "a run directory of recipes/train.py "
+                          f"(it has no {saved.relative_to(run_dir)}; a run started from "
+                          "Python resumes with Trainer.resume)")
+    cfg = OmegaConf.load(saved)
+    for override in OverridesParser.create().parse_overrides(overrides):
+        key = override.key_or_group
+        if key not in RESUMABLE_KEYS:
+            raise ConfigError(key, override.input_line, f"unchanged on a resume ("
+                              f"a resume continues the run in {run_dir} with its own settings and "
+                              f"may change only {', '.join(RESUMABLE_KEYS)})")
+        OmegaConf.update(cfg, key, override.value(), merge=False)
+    cfg.resume = str(run_dir)
+    return cfg
+
+
+def run(cfg: DictConfig, run_dir: Path, *, extend_to: int | None = None) -> int:
+    """Trains one run, or continues it (``cfg.resume``; ``extend_to``: a new budget);
+    returns the process exit code."""
     torch.set_num_threads(1)
     # Settings are checked before any env or network is built.
     train_cfg = make_train_config(cfg)
-    run_dir = Path(cfg.resume) if cfg.resume else Path(HydraConfig.get().runtime.output_dir)
-    loggers = Loggers(cfg, run_dir)
-    # a log file (not a terminal) gets a line every 30 s rather than every batch
-    bar = tqdm(total=train_cfg.total_frames, unit="frames", dynamic_ncols=True,
-               mininterval=0.5 if sys.stderr.isatty() else 30.0)
+    bar = None
 
     def on_batch(frames: int, latest: dict[str, float]) -> None:
         bar.update(frames - bar.n)
@@ -50,19 +81,26 @@ def main(cfg: DictConfig) -> dict | None:
                 post[name] = f"{latest[key]:.2f}"
         bar.set_postfix(post, refresh=False)
 
-    # Build (or restore) the run, then train.
+    # Build (or restore) the run; loggers start only once a checkpoint has loaded, so a
+    # failed resume leaves the run directory as it was.
     if cfg.resume:
-        trainer = Trainer.resume(run_dir, log_metrics=loggers, on_batch=on_batch)
+        trainer = Trainer.resume(run_dir, total_frames=extend_to, on_batch=on_batch)
         print(f"resuming {run_dir} at env step {trainer.frames}")
     else:
-        trainer = Trainer(train_cfg, run_dir, log_metrics=loggers, on_batch=on_batch)
-    bar.update(trainer.frames)
+        trainer = Trainer(train_cfg, run_dir, on_batch=on_batch)
+    loggers = Loggers(cfg, run_dir)
+    if cfg.resume:
+        loggers.trim(trainer.frames)  # rows logged after the checkpoint are logged again
+    trainer.log_metrics = loggers
+    # a log file (not a terminal) gets a line every 30 s rather than every batch
+    bar = tqdm(total=trainer.cfg.total_frames, initial=trainer.frames, unit="frames",
+               dynamic_ncols=True, mininterval=0.5 if sys.stderr.isatty() else 30.0)
     try:
         result = trainer.run()
     except TrainingStopped as stop:
-        print(f"\nstopped at env step {trainer.frames}; continue with: "
+        print(f"\nstopped at env step {trainer.frames} by signal {stop.signum}; continue with: "
               f"python recipes/train.py resume={run_dir}  ({stop.checkpoint})")
-        return None
+        return stop.exit_code
     finally:
         bar.close()
         trainer.close()
@@ -70,10 +108,13 @@ def main(cfg: DictConfig) -> dict | None:
 
     # Report what was achieved.
     variant = cfg.variant_name
-    summary = write_summary(run_dir, variant, trainer.cfg, result)
+    write_summary(run_dir, variant, trainer.cfg, result)
     final, last = result["final"], result["evals"][-1]
+    session = final["session"]
     print(f"\n{variant} on {trainer.cfg.task}, seed {trainer.cfg.seed}: {final['frames']} env steps "
-          f"in {final['wall_clock_s']:.0f} s ({final['fps']:.1f} frames/s)")
+          f"in {final['wall_clock_s']:.0f} s ({final['fps']:.1f} frames/s)"
+          + (f"; this session {session['frames']} in {session['wall_clock_s']:.0f} s"
+             if session["from_frame"] else ""))
     print(f"  updates: {final['updates']}")
     print(f"  final eval ({trainer.cfg.eval_episodes} episodes): success rate "
           f"{last['eval/success_rate']:.2f}, return {last['eval/return']:.2f}"
@@ -82,8 +123,38 @@ def main(cfg: DictConfig) -> dict | None:
     print(f"  success rate over evaluations {final['mean_success_rate']:.2f}; terminal (last 10%) "
           f"{final['terminal_success_rate']:.2f}")
     print(f"  run directory: {run_dir}")
-    return summary
+    return 0
+
+
+@hydra.main(config_path=".", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        code = run(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        code = 2
+    if code:
+        sys.exit(code)
+
+
+def cli(argv: list[str]) -> int | None:
+    """``resume=DIR`` continues that run from its own config, without hydra (which would
+    open a new run directory and write its config over the run's); anything else is a
+    hydra run."""
+    resume = [a for a in argv if a.startswith("resume=") and a != "resume=null"]
+    if not resume:
+        main()
+        return None
+    run_dir = Path(resume[-1].split("=", 1)[1]).expanduser()
+    overrides = [a for a in argv if not a.startswith("resume=")]
+    try:
+        cfg = resume_config(run_dir, overrides)
+        extend = any(a.split("=", 1)[0] == "collector.total_frames" for a in overrides)
+        return run(cfg, run_dir, extend_to=cfg.collector.total_frames if extend else None)
+    except (ConfigError, CheckpointError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(cli(sys.argv[1:]))

@@ -9,58 +9,94 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_has.agent import HASConfig
+from torchrl_has.settings import ConfigError, describe, matches
 from torchrl_has.train import HERConfig, TrainConfig
 
 
+# recipe key -> TrainConfig field ("agent." and "her." for the nested settings): the one
+# table that builds the library's settings and names them back in error messages
+KEYS = {
+    "env.task": "task",
+    "seed": "seed",
+    "algorithm": "algorithm",
+    "action_repeat": "action_repeat",
+    "collector.total_frames": "total_frames",
+    "collector.frames_per_batch": "frames_per_batch",
+    "env.num_envs": "num_envs",
+    "collector.warmup_frames": "warmup_frames",
+    "optim.low_updates_per_frame": "low_updates_per_frame",
+    "optim.high_updates_per_frame": "high_updates_per_frame",
+    "optim.discriminator_updates_per_frame": "discriminator_updates_per_frame",
+    "replay_buffer.batch_size": "batch_size",
+    "replay_buffer.size": "buffer_size",
+    "eval.interval": "eval_interval",
+    "eval.episodes": "eval_episodes",
+    "eval.envs": "eval_envs",
+    "checkpoint.interval": "checkpoint_interval",
+    "scheduler.option_dim": "agent.option_dim",
+    "scheduler.k": "agent.k",
+    "scheduler.discrete": "agent.discrete",
+    "scheduler.termination": "agent.termination",
+    "scheduler.eta": "agent.eta",
+    "scheduler.ell": "agent.ell",
+    "scheduler.incentive_sign": "agent.incentive_sign",
+    "scheduler.beta_temperature": "agent.beta_temperature",
+    "scheduler.beta_scale": "agent.beta_scale",
+    "scheduler.xi": "agent.xi",
+    "eval.switch": "agent.eval_switch",
+    "discriminator.input": "agent.discriminator_input",
+    "discriminator.learn_std": "agent.discriminator_learn_std",
+    "low_level.input": "agent.low_level_input",
+    "low_level.action_scale": "agent.low_level_action_scale",
+    "low_level.alpha": "agent.low_level_alpha",
+    "network.hidden": "agent.hidden",
+    "optim.gamma_high": "agent.gamma_high",
+    "optim.gamma_low": "agent.gamma_low",
+    "optim.tau": "agent.tau",
+    "optim.lr": "agent.lr",
+    "optim.alpha_init": "agent.alpha_init",
+    "her.enabled": "her.enabled",
+    "her.ratio": "her.ratio",
+    "her.relabels_per_transition": "her.relabels_per_transition",
+    "her.strategy": "her.strategy",
+    "her.low_level": "her.low_level",
+}
+# field -> the recipe key that sets it (T of Eq. 8 is the run's budget)
+FIELD_KEYS = {field: key for key, field in KEYS.items()} | {"agent.total_steps": "collector.total_frames"}
+# the recipe's own settings: key -> annotation
+RECIPE_KEYS = {"variant_name": str, "resume": str | None, "logger.backends": list[str],
+               "logger.wandb_mode": str, "logger.project": str, "logger.exp_name": str | None}
+
+
 def make_train_config(cfg: DictConfig) -> TrainConfig:
-    """Maps the hydra config groups onto :class:`TrainConfig` (validated before any work)."""
-    agent = HASConfig(
-        option_dim=cfg.scheduler.option_dim,
-        k=cfg.scheduler.k,
-        discrete=cfg.scheduler.discrete,
-        termination=cfg.scheduler.termination,
-        eta=cfg.scheduler.eta,
-        ell=cfg.scheduler.ell,
-        incentive_sign=cfg.scheduler.incentive_sign,
-        beta_temperature=cfg.scheduler.beta_temperature,
-        beta_scale=cfg.scheduler.beta_scale,
-        eval_switch=cfg.eval.switch,
-        xi=cfg.scheduler.xi,
-        discriminator_input=cfg.discriminator.input,
-        discriminator_learn_std=cfg.discriminator.learn_std,
-        low_level_input=cfg.low_level.input,
-        low_level_action_scale=cfg.low_level.action_scale,
-        low_level_alpha=cfg.low_level.alpha,
-        hidden=tuple(cfg.network.hidden),
-        gamma_high=cfg.optim.gamma_high,
-        gamma_low=cfg.optim.gamma_low,
-        tau=cfg.optim.tau,
-        lr=cfg.optim.lr,
-        alpha_init=cfg.optim.alpha_init,
-        total_steps=cfg.collector.total_frames,
-    )
-    train_cfg = TrainConfig(
-        task=cfg.env.task,
-        seed=cfg.seed,
-        algorithm=cfg.algorithm,
-        action_repeat=cfg.action_repeat,
-        total_frames=cfg.collector.total_frames,
-        frames_per_batch=cfg.collector.frames_per_batch,
-        num_envs=cfg.env.num_envs,
-        warmup_frames=cfg.collector.warmup_frames,
-        low_updates_per_frame=cfg.optim.low_updates_per_frame,
-        high_updates_per_frame=cfg.optim.high_updates_per_frame,
-        discriminator_updates_per_frame=cfg.optim.discriminator_updates_per_frame,
-        batch_size=cfg.replay_buffer.batch_size,
-        buffer_size=cfg.replay_buffer.size,
-        eval_interval=cfg.eval.interval,
-        eval_episodes=cfg.eval.episodes,
-        eval_envs=cfg.eval.envs,
-        checkpoint_interval=cfg.checkpoint.interval,
-        agent=agent,
-        her=HERConfig(**OmegaConf.to_container(cfg.her)),
-    )
-    train_cfg.validate()
+    """Maps the hydra config onto :class:`TrainConfig` and validates it before any work.
+
+    Raises:
+        ConfigError: naming the recipe key (``optim.lr``), the value and the type or range
+            expected.
+    """
+    for key, hint in RECIPE_KEYS.items():
+        value = OmegaConf.select(cfg, key, default=None)
+        value = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+        if key != "variant_name" or value is not None:
+            if not matches(value, hint):
+                raise ConfigError(key, value, describe(hint))
+    values: dict[str, dict] = {"": {}, "agent": {}, "her": {}}
+    for key, field in KEYS.items():
+        value = OmegaConf.select(cfg, key)
+        if OmegaConf.is_config(value):
+            value = OmegaConf.to_container(value)
+        if isinstance(value, list):
+            value = tuple(value)
+        group, _, name = field.rpartition(".")
+        values[group][name] = value
+    train_cfg = TrainConfig(**values[""], agent=HASConfig(**values["agent"],
+                                                          total_steps=values[""]["total_frames"]),
+                            her=HERConfig(**values["her"]))
+    try:
+        train_cfg.validate()
+    except ConfigError as err:
+        raise err.renamed(FIELD_KEYS) from None
     return train_cfg
 
 
@@ -76,6 +112,7 @@ class Loggers:
         if unknown:
             raise ValueError(f"logger.backends: unknown {sorted(unknown)}; allowed: csv, wandb")
         self.loggers = []
+        self.csv_dir = run_dir / "csv" / name / "scalars" if "csv" in backends else None
         if "csv" in backends:
             # appends to the same files when a run is resumed
             self.loggers.append(CSVLogger(exp_name=name, log_dir=str(run_dir / "csv")))
@@ -97,6 +134,17 @@ class Loggers:
                 )
             )
 
+    def trim(self, step: int) -> None:
+        """Drops the CSV rows logged after env step ``step`` (a resume from a checkpoint
+        older than the run's last batch logs those steps again)."""
+        if self.csv_dir is None or not self.csv_dir.exists():
+            return
+        for path in self.csv_dir.rglob("*.csv"):
+            lines = path.read_text().splitlines(keepends=True)
+            kept = [line for line in lines if _step_of(line) <= step]
+            if len(kept) != len(lines):
+                path.write_text("".join(kept))
+
     def __call__(self, metrics: dict[str, float], step: int) -> None:
         for logger in self.loggers:
             for key, value in metrics.items():
@@ -107,6 +155,13 @@ class Loggers:
             exp = getattr(logger, "experiment", None)
             if hasattr(exp, "finish"):
                 exp.finish()
+
+
+def _step_of(line: str) -> float:
+    try:
+        return float(line.split(",", 1)[0])
+    except ValueError:  # a header, or a torn last line: kept / dropped by the caller's rule
+        return float("-inf") if line.strip() else float("inf")
 
 
 def write_summary(run_dir: Path, variant: str, train_cfg: TrainConfig, result: dict) -> dict:

@@ -37,8 +37,10 @@ from torchrl_has.modules import (
 )
 from torchrl_has.data import TransitionBuilder
 from torchrl_has.modules._nets import check_positive_int
+from torchrl_has.modules.discriminator import INPUT_FORMS
 from torchrl_has.modules.termination import EVAL_SWITCHES, MODES, GapScale
 from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
+from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
 from torchrl_has.objectives import (
     DiscreteHighLevelSACLoss,
     DiscriminatorLoss,
@@ -118,43 +120,39 @@ class HASConfig:
     total_steps: int = 100_000
 
     def validate(self) -> None:
-        """Raises a ValueError naming the first setting out of its range."""
+        """Raises a :class:`~torchrl_has.settings.ConfigError` (a ValueError) naming the
+        first setting whose type (its annotation) or range is wrong."""
+        check_types(self)
         check_positive_int("option_dim", self.option_dim)
         check_positive_int("k", self.k)
         check_positive_int("total_steps", self.total_steps)
-        if self.termination not in MODES:
-            raise ValueError(f"termination must be one of {MODES}, got {self.termination!r}")
+        check_choice("termination", self.termination, MODES)
         if self.discrete and self.termination == "adaptive":
-            raise ValueError(
-                "termination='adaptive' needs continuous options (Eq. 4 compares Q(s,o+) and "
-                "Q(s,o-)); with discrete=True use 'learned' (HAS-CO) or 'always'"
-            )
+            raise ConfigError(
+                "termination", self.termination,
+                "'learned' (HAS-CO) or 'always' with discrete=True: 'adaptive' (Eq. 4) compares "
+                "Q(s,o+) and Q(s,o-) of continuous options", related=("discrete",))
         if self.termination == "learned" and not self.discrete:
-            raise ValueError("termination='learned' is HAS-CO's and needs discrete=True")
-        for name, value, allowed in (
-            ("beta_scale", self.beta_scale, BETA_SCALES),
-            ("eval_switch", self.eval_switch, EVAL_SWITCHES),
-            ("low_level_input", self.low_level_input, LOW_LEVEL_INPUTS),
-        ):
-            if value not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-        if self.low_level_alpha is not None and not self.low_level_alpha > 0:
-            raise ValueError(f"low_level_alpha must be > 0 or None, got {self.low_level_alpha}")
-        if not 0.0 < self.low_level_action_scale <= 1.0:
-            raise ValueError(
-                f"low_level_action_scale must be in (0, 1], got {self.low_level_action_scale}"
-            )
-        if not 0.0 <= self.eta <= 1.0:
-            raise ValueError(f"eta must be in [0, 1], got {self.eta}")
-        if not 0.0 <= self.ell <= 1.0:
-            raise ValueError(f"ell must be in [0, 1], got {self.ell}")
+            raise ConfigError("termination", self.termination,
+                              "used with discrete=True: 'learned' is HAS-CO's", related=("discrete",))
+        check_choice("incentive_sign", self.incentive_sign, (-1, 1))
+        check_choice("beta_scale", self.beta_scale, BETA_SCALES)
+        check_choice("eval_switch", self.eval_switch, EVAL_SWITCHES)
+        check_choice("low_level_input", self.low_level_input, LOW_LEVEL_INPUTS)
+        check_choice("discriminator_input", self.discriminator_input, INPUT_FORMS)
+        if self.low_level_alpha is not None:
+            check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
+        check_range("low_level_action_scale", self.low_level_action_scale, 0, 1, low_open=True)
+        check_range("eta", self.eta, 0, 1)
+        check_range("ell", self.ell, 0, 1)
         for name in ("gamma_high", "gamma_low", "tau"):
-            value = getattr(self, name)
-            if not 0.0 < value <= 1.0:
-                raise ValueError(f"{name} must be in (0, 1], got {value}")
-        for name in ("lr", "alpha_init", "beta_temperature"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+            check_range(name, getattr(self, name), 0, 1, low_open=True)
+        for name in ("lr", "alpha_init", "beta_temperature", "xi"):
+            check_range(name, getattr(self, name), 0, low_open=name != "xi")
+        if not self.hidden:
+            raise ConfigError("hidden", self.hidden, "a non-empty list of layer sizes")
+        for size in self.hidden:
+            check_positive_int("hidden", size)
 
 
 class OptimizersMixin:

@@ -46,6 +46,8 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from torchrl_has.settings import ConfigError
+
 __all__ = [
     "FETCH_TASKS",
     "TASKS",
@@ -73,10 +75,8 @@ def _canonical_task(task: str) -> str:
         name, sep, version = task.rpartition("-")
         if sep and version == _FETCH_VERSION and name in FETCH_TASKS:
             return name
-    raise ValueError(
-        f"task must be one of {TASKS} (a Fetch task may carry its gymnasium-robotics "
-        f"suffix, e.g. 'FetchPush-{_FETCH_VERSION}'); got {task!r}."
-    )
+    raise ConfigError("task", task, f"one of {TASKS} (a Fetch task may carry its "
+                      f"gymnasium-robotics suffix, e.g. 'FetchPush-{_FETCH_VERSION}')")
 
 
 def goal_threshold(task: str) -> float:

@@ -40,18 +40,20 @@ from torchrl.envs import FrameSkipTransform
 
 from torchrl_has import _keys
 from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
+from torchrl_has.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from torchrl_has.data import GoalRelabelBuffer, KeySelectingStorage, her_ratio, option_run_lengths, switch_rate
 from torchrl_has.envs import GoalReward, PointMassEnv, make_env
 from torchrl_has.evaluation import evaluate
 from torchrl_has.flat import FlatSACAgent, SACConfig
 from torchrl_has.modules._nets import check_positive_int
+from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
 from torchrl_has.transforms import OptionScheduler
 
 log = logging.getLogger(__name__)
 
 ALGORITHMS = ("has", "sac")
 FETCH_EPISODE_STEPS = 50
-CHECKPOINT = "checkpoint.pt"
+EVAL_SEED_OFFSET = 10_000
 CHECKPOINT_VERSION = 1
 
 
@@ -88,9 +90,16 @@ class HERConfig:
         return her_ratio(self.ratio, self.relabels_per_transition)
 
     def validate(self) -> None:
-        _ = self.share  # raises on a bad or doubly given ratio
-        if self.strategy not in HER_STRATEGIES:
-            raise ValueError(f"her.strategy must be one of {HER_STRATEGIES}, got {self.strategy!r}")
+        check_types(self)
+        if self.ratio is not None and self.relabels_per_transition is not None:
+            raise ConfigError("ratio", self.ratio, "null when relabels_per_transition is given "
+                              "(n relabels per transition is the ratio n / (n + 1))",
+                              related=("relabels_per_transition",))
+        if self.ratio is not None:
+            check_range("ratio", self.ratio, 0, 1)
+        if self.relabels_per_transition is not None:
+            check_positive_int("relabels_per_transition", self.relabels_per_transition, minimum=0)
+        check_choice("strategy", self.strategy, HER_STRATEGIES)
 
 
 @dataclass
@@ -142,12 +151,16 @@ class TrainConfig:
     her: HERConfig = field(default_factory=HERConfig)
 
     def validate(self) -> None:
-        """Raises a ValueError saying which setting to change, before any work starts."""
+        """Raises a :class:`~torchrl_has.settings.ConfigError` (a ValueError) naming the
+        setting to change (``agent.lr``, ``her.ratio`` for nested ones), before any work
+        starts: first every field's type (its annotation), then its range."""
+        check_types(self)
         from torchrl_has.envs import _canonical_task
 
-        _canonical_task(self.task)  # raises with the list of tasks
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        _canonical_task(self.task)
+        check_choice("algorithm", self.algorithm, ALGORITHMS)
+        # numpy seeds are 32-bit, and the evaluation env takes seed + 10000
+        check_range("seed", self.seed, 0, 2**32 - 1 - EVAL_SEED_OFFSET)
         for name in ("total_frames", "frames_per_batch", "num_envs", "batch_size",
                      "buffer_size", "eval_interval", "eval_episodes", "eval_envs",
                      "action_repeat"):
@@ -155,39 +168,45 @@ class TrainConfig:
         check_positive_int("warmup_frames", self.warmup_frames, minimum=0)
         check_positive_int("checkpoint_interval", self.checkpoint_interval, minimum=0)
         if self.action_repeat > 1 and self.algorithm != "sac":
-            raise ValueError("action_repeat > 1 is SACR's (algorithm='sac'); HAS repeats options via k")
+            raise ConfigError("action_repeat", self.action_repeat,
+                              "1 with algorithm='has' (SACR's repeat needs algorithm='sac'; HAS "
+                              "repeats options via k)", related=("algorithm",))
         if self.collector_frames_per_batch % self.num_envs:
-            raise ValueError(
-                f"frames_per_batch / action_repeat ({self.collector_frames_per_batch}) must be "
-                f"a multiple of num_envs ({self.num_envs})"
-            )
+            raise ConfigError("num_envs", self.num_envs,
+                              f"a divisor of frames_per_batch / action_repeat "
+                              f"({self.collector_frames_per_batch}): a multiple of num_envs is "
+                              "collected per batch", related=("frames_per_batch", "action_repeat"))
         if self.warmup_frames >= self.total_frames:
-            raise ValueError(
-                f"warmup_frames ({self.warmup_frames}) must be < total_frames "
-                f"({self.total_frames}): no update would run; lower warmup_frames or raise "
-                "total_frames"
-            )
+            raise ConfigError("warmup_frames", self.warmup_frames,
+                              f"< total_frames ({self.total_frames}), or no update would run",
+                              related=("total_frames",))
         if self.batch_size > self.buffer_size:
-            raise ValueError(
-                f"batch_size ({self.batch_size}) must be <= buffer_size ({self.buffer_size})"
-            )
+            raise ConfigError("batch_size", self.batch_size,
+                              f"<= buffer_size ({self.buffer_size})", related=("buffer_size",))
         for name in ("low_updates_per_frame", "high_updates_per_frame",
                      "discriminator_updates_per_frame"):
             value = getattr(self, name)
-            if not (value >= 0 and math.isfinite(value)):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
-        self.agent.validate()
-        self.her.validate()
+            if not math.isfinite(value):
+                raise ConfigError(name, value, "a finite number >= 0")
+            check_range(name, value, 0)
+        for name, nested in (("agent", self.agent), ("her", self.her)):
+            try:
+                nested.validate()
+            except ConfigError as err:
+                raise err.within(name) from None
         if self.her.enabled and self.action_repeat > 1:
-            raise ValueError(
-                "her.enabled with action_repeat > 1: FrameSkipTransform keeps only the last "
-                "of the repeated steps, so a relabelled reward could not be recomputed exactly"
-            )
+            raise ConfigError(
+                "her.enabled", True, "false with action_repeat > 1: FrameSkipTransform keeps "
+                "only the last of the repeated steps, so a relabelled reward could not be "
+                "recomputed exactly", related=("action_repeat",))
         if self.her.low_level and not (self.her.enabled and self.algorithm == "has"):
-            raise ValueError("her.low_level relabels HAS's low level: it needs her.enabled and algorithm='has'")
+            raise ConfigError("her.low_level", True, "false unless her.enabled and "
+                              "algorithm='has' (it relabels HAS's low level)",
+                              related=("her.enabled", "algorithm"))
         if self.her.low_level and self.agent.low_level_input == "state":
-            raise ValueError("her.low_level relabels the goal the low level sees; with "
-                             "low_level.input=state it sees none: set her.low_level=false")
+            raise ConfigError("her.low_level", True, "false with agent.low_level_input='state' "
+                              "(it relabels the goal the low level sees, and it sees none)",
+                              related=("agent.low_level_input",))
 
     @property
     def collector_frames_per_batch(self) -> int:
@@ -287,11 +306,17 @@ class _Credit:
 
 
 class TrainingStopped(KeyboardInterrupt):
-    """The run was stopped by SIGINT/SIGTERM after writing a checkpoint."""
+    """The run was stopped by SIGINT/SIGTERM after writing a checkpoint.
 
-    def __init__(self, checkpoint: Path | None) -> None:
+    ``exit_code`` is the shell's convention for that signal (128 + its number: 130 for
+    SIGINT, 143 for SIGTERM), so that a sweep tells a stopped run from a finished one.
+    """
+
+    def __init__(self, checkpoint: Path | None, signum: int = signal.SIGINT) -> None:
         super().__init__(f"training stopped; checkpoint written to {checkpoint}")
         self.checkpoint = checkpoint
+        self.signum = int(signum)
+        self.exit_code = 128 + self.signum
 
 
 def _env_state(env) -> dict | None:
@@ -340,7 +365,7 @@ class Trainer:
         self.on_batch = on_batch
         seed_everything(cfg.seed)
         self.env = make_train_env(cfg, seed=cfg.seed, num_envs=cfg.num_envs)
-        self.eval_env = make_train_env(cfg, seed=cfg.seed + 10_000, num_envs=cfg.eval_envs)
+        self.eval_env = make_train_env(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval_envs)
         self.max_eval_steps = episode_limit(self.env, cfg.action_repeat)
         self.agent = make_agent(self.env, cfg)
         self.collector = Collector(
@@ -361,13 +386,16 @@ class Trainer:
         self.evals: list[dict[str, float]] = []
         self.n_updates = dict.fromkeys(self.agent.learners(), 0)
         self._stop_signal: int | None = None
+        # wall clock of the sessions before this one (a resumed run), and this one's start
+        self.wall_clock_before = 0.0
+        self._session_start: float | None = None
 
     # --- the loop --------------------------------------------------------------------------------
     def run(self) -> dict:
         """Trains until ``total_frames`` env steps; returns evaluations and final figures."""
         cfg = self.cfg
         handlers = self._install_signal_handlers()
-        start = time.perf_counter()
+        start = self._session_start = time.perf_counter()
         frames_at_start = self.frames
         try:
             collector_iter = iter(self.collector)
@@ -405,23 +433,41 @@ class Trainer:
                 ):
                     self.save()
                 if self._stop_signal is not None:
-                    raise TrainingStopped(self.checkpoint_path)
+                    raise TrainingStopped(self.checkpoint_path, self._stop_signal)
         finally:
             self._restore_signal_handlers(handlers)
         wall = time.perf_counter() - start
-        return {"evals": self.evals, "final": self.final_figures(wall, self.frames - frames_at_start)}
+        self._session_start = None
+        return {"evals": self.evals,
+                "final": self.final_figures(wall, self.frames - frames_at_start, frames_at_start)}
 
     def close(self) -> None:
         self.collector.shutdown()
         self.eval_env.close()
 
-    def final_figures(self, wall: float, frames_this_session: int) -> dict:
+    @property
+    def wall_clock_s(self) -> float:
+        """Training wall clock of the whole run so far, over every session."""
+        running = 0.0 if self._session_start is None else time.perf_counter() - self._session_start
+        return self.wall_clock_before + running
+
+    def final_figures(self, wall: float, frames_this_session: int, frames_at_start: int = 0) -> dict:
+        """The run's figures. ``wall_clock_s`` and ``fps`` cover the whole run (all sessions;
+        NaN for a run resumed from a checkpoint that predates the count); ``session`` holds
+        those of this session alone."""
         tail = max(1, math.ceil(0.1 * len(self.evals)))
         success = [e["eval/success_rate"] for e in self.evals]
+        total_wall = self.wall_clock_before + wall
         return {
             "frames": self.frames,
-            "wall_clock_s": wall,
-            "fps": frames_this_session / wall if wall > 0 else float("nan"),
+            "wall_clock_s": total_wall,
+            "fps": self.frames / total_wall if total_wall > 0 else float("nan"),
+            "session": {
+                "from_frame": frames_at_start,
+                "frames": frames_this_session,
+                "wall_clock_s": wall,
+                "fps": frames_this_session / wall if wall > 0 else float("nan"),
+            },
             "updates": dict(self.n_updates),
             "final_success_rate": success[-1],
             "terminal_success_rate": sum(success[-tail:]) / tail,
@@ -512,6 +558,7 @@ class Trainer:
             "evals": self.evals,
             "credits": {name: c.credit for name, c in self.credits.items()},
             "n_updates": self.n_updates,
+            "wall_clock_s": self.wall_clock_s,
             "rng": rng_state(),
         }
 
@@ -545,11 +592,14 @@ class Trainer:
         for name, credit in state["credits"].items():
             self.credits[name].credit = credit
         self.n_updates = dict(state["n_updates"])
+        # checkpoints from before the count: the earlier sessions' time is unknown
+        self.wall_clock_before = float(state.get("wall_clock_s", float("nan")))
         self.agent.set_training_step(self.frames)
         set_rng_state(state["rng"])
 
     def save(self) -> Path:
-        """Writes the checkpoint atomically (a crash mid-write keeps the previous one)."""
+        """Writes the checkpoint (flushed to disk; the one it replaces kept as
+        ``checkpoint.prev.pt``, so a crash mid-write leaves a complete one)."""
         if self.run_dir is None:
             raise ValueError("this Trainer has no run_dir to save to")
         for name, p in self.agent.named_parameters():
@@ -558,20 +608,30 @@ class Trainer:
                     f"non-finite parameter {name} at env step {self.frames}; not overwriting "
                     f"the last good checkpoint {self.checkpoint_path}"
                 )
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        tmp = self.run_dir / (CHECKPOINT + ".tmp")
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, self.checkpoint_path)
-        return self.checkpoint_path
+        return save_checkpoint(self.state_dict(), self.run_dir)
 
     @classmethod
-    def resume(cls, run_dir: str | Path, **kwargs) -> Trainer:
-        """A Trainer continuing the run whose checkpoint is in ``run_dir``."""
-        path = Path(run_dir) / CHECKPOINT
-        if not path.exists():
-            raise FileNotFoundError(f"no checkpoint at {path}")
-        state = torch.load(path, weights_only=False)
-        trainer = cls(config_from_dict(state["config"]), run_dir, **kwargs)
+    def resume(cls, run_dir: str | Path, *, total_frames: int | None = None, **kwargs) -> Trainer:
+        """A Trainer continuing the run whose checkpoint is in ``run_dir``, with its own config.
+
+        Reads ``checkpoint.pt``, or ``checkpoint.prev.pt`` when the latest is damaged
+        (:func:`~torchrl_has.checkpoint.load_checkpoint`); nothing in ``run_dir`` is
+        written here.
+
+        Args:
+            total_frames: extend (or keep) the run's budget. The interruption incentive
+                keeps the horizon T the run was started with, so its schedule does not jump.
+        """
+        state, _ = load_checkpoint(run_dir)
+        cfg = config_from_dict(state["config"])
+        if total_frames is not None:
+            check_positive_int("total_frames", total_frames)
+            if total_frames < state["frames"]:
+                raise ValueError(f"total_frames={total_frames} is below the {state['frames']} "
+                                 "env steps this run has already trained")
+        # built with the horizon it started with (an extended run's config keeps both)
+        trainer = cls(dataclasses.replace(cfg, total_frames=cfg.agent.total_steps), run_dir, **kwargs)
+        trainer.cfg = dataclasses.replace(trainer.cfg, total_frames=total_frames or cfg.total_frames)
         trainer.load_state_dict(state)
         return trainer
 
@@ -638,10 +698,7 @@ def load_trained(run_dir: str | Path) -> tuple[TrainConfig, HASAgent | FlatSACAg
     For analyses: the agent's ``policy`` acts as in training (use
     ``set_exploration_type(ExplorationType.DETERMINISTIC)`` for evaluation behaviour).
     """
-    path = Path(run_dir) / CHECKPOINT
-    if not path.exists():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    state = torch.load(path, weights_only=False)
+    state, _ = load_checkpoint(run_dir)
     cfg = config_from_dict(state["config"])
     env = make_train_env(cfg, seed=cfg.seed, num_envs=1)
     try:

@@ -9,6 +9,8 @@ from tensordict.nn import NormalParamExtractor
 from torch import nn
 from torchrl.modules import MLP
 
+from torchrl_has.settings import ConfigError
+
 
 def mlp(in_features: int, out_features: int, hidden: Sequence[int]) -> MLP:
     """ReLU MLP (TorchRL's ``MLP`` defaults to Tanh, which learns slower on Fetch)."""
@@ -38,9 +40,11 @@ class NormalHead(nn.Module):
 
 
 def check_positive_int(name: str, value: int, minimum: int = 1) -> int:
-    """Raises a ValueError naming ``name`` unless ``value`` is an int >= ``minimum``."""
-    if isinstance(value, bool) or int(value) != value or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    """Raises a ConfigError (a ValueError) naming ``name`` unless ``value`` is an int >=
+    ``minimum`` (an integral float passes: 3.0 is 3)."""
+    integral = isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+    if isinstance(value, bool) or not integral or value < minimum:
+        raise ConfigError(name, value, f"an integer >= {minimum}")
     return int(value)
 
 

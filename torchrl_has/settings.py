@@ -1,0 +1,133 @@
+"""Checks of a settings dataclass: each field's type from its annotation, then its range.
+
+Every failure is a :class:`ConfigError` that names the field, the value given and what was
+expected, so a front end (the training recipe) can report it under its own key
+(``optim.lr`` for :class:`~torchrl_has.agent.HASConfig`'s ``lr``) with :meth:`ConfigError.renamed`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import types
+import typing
+from collections.abc import Mapping
+
+
+class ConfigError(ValueError):
+    """A setting out of its type or range.
+
+    Args:
+        field: the setting's name (dotted for nested dataclasses: ``agent.lr``).
+        value: the value given.
+        expected: what it must be, as a phrase ("a number (float)", "in (0, 1]").
+        related: other settings the phrase names (renamed with ``field``).
+    """
+
+    def __init__(self, field: str, value, expected: str, related: tuple[str, ...] = ()) -> None:
+        self.field, self.value, self.expected, self.related = field, value, expected, tuple(related)
+        super().__init__(f"{field} must be {expected}, got {value!r}")
+
+    def within(self, prefix: str) -> ConfigError:
+        """The same error for a field of a nested settings object called ``prefix``."""
+        mapping = {r: f"{prefix}.{r}" for r in self.related}
+        return ConfigError(f"{prefix}.{self.field}", self.value,
+                           _substitute(self.expected, mapping), tuple(mapping.values()))
+
+    def renamed(self, names: Mapping[str, str]) -> ConfigError:
+        """The same error under a front end's names (fields it does not map keep theirs)."""
+        mapping = {r: names.get(r, r) for r in self.related}
+        return ConfigError(names.get(self.field, self.field), self.value,
+                           _substitute(self.expected, mapping), tuple(mapping.values()))
+
+
+def _substitute(text: str, mapping: Mapping[str, str]) -> str:
+    """Replaces whole setting names only (``k`` is not the k of ``k_max``)."""
+    for old in sorted(mapping, key=len, reverse=True):
+        text = re.sub(rf"(?<![\w.]){re.escape(old)}(?!\w)", mapping[old], text)
+    return text
+
+
+def describe(hint) -> str:
+    """The phrase for a type annotation: ``float | None`` -> "a number (float) or null"."""
+    if hint is type(None):
+        return "null"
+    if hint is bool:
+        return "true or false (bool)"
+    if hint is int:
+        return "an integer"
+    if hint is float:
+        return "a number (float)"
+    if hint is str:
+        return "a string"
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(describe(a) for a in typing.get_args(hint))
+    if origin in (tuple, list):
+        args = typing.get_args(hint)
+        return f"a list of {describe(args[0]).removeprefix('an ').removeprefix('a ')}s"
+    return getattr(hint, "__name__", str(hint))
+
+
+def matches(value, hint) -> bool:
+    """Whether ``value`` has the annotated type (an int is a float; a bool is not an int)."""
+    if hint is typing.Any:
+        return True
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(matches(value, a) for a in typing.get_args(hint))
+    if origin in (tuple, list):
+        args = [a for a in typing.get_args(hint) if a is not Ellipsis]
+        return isinstance(value, (tuple, list)) and all(matches(v, args[0]) for v in value)
+    if isinstance(hint, type):
+        return isinstance(value, hint)
+    return True
+
+
+def check_types(obj) -> None:
+    """Raises a :class:`ConfigError` for the first field of dataclass ``obj`` whose value
+    does not have its annotated type (nested settings dataclasses are checked too)."""
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            try:
+                check_types(value)
+            except ConfigError as err:
+                raise err.within(f.name) from None
+            continue
+        hint = hints[f.name]
+        if not matches(value, hint):
+            raise ConfigError(f.name, value, describe(hint))
+
+
+def check_choice(name: str, value, allowed) -> None:
+    if value not in allowed:
+        raise ConfigError(name, value, f"one of {tuple(allowed)}")
+
+
+def check_range(name: str, value, low=None, high=None, *, low_open=False, high_open=False) -> None:
+    """``value`` within [low, high] (a bound None: unbounded; ``*_open``: excluded)."""
+    ok = value == value  # NaN is in no range
+    if low is not None:
+        ok = ok and (value > low if low_open else value >= low)
+    if high is not None:
+        ok = ok and (value < high if high_open else value <= high)
+    if not ok:
+        if low is not None and high is not None:
+            phrase = f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+        elif low is not None:
+            phrase = f"{'>' if low_open else '>='} {low}"
+        else:
+            phrase = f"{'<' if high_open else '<='} {high}"
+        raise ConfigError(name, value, phrase)
