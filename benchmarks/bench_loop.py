@@ -1,6 +1,8 @@
 """The training loop: frames/s of the `has` and `sac` recipes at the same updates per frame.
 
     python benchmarks/bench_loop.py [--task FetchReach] [--frames 3000] [--upf 1.0] [--envs 1]
+    # the recipe's update rates; HAS with hand-written gradients against autograd only:
+    python benchmarks/bench_loop.py --upf 0.5 --high-upf 0.25 --disc-upf 0.25 --cases has,has_autograd
 
 Both runs use the Trainer as the recipes do (HAS: its low level at ``--upf`` updates per
 env step plus its high level and discriminator; SAC: ``--upf``), no evaluation until the
@@ -22,15 +24,23 @@ from _common import machine, table  # noqa: E402
 import torch  # noqa: E402
 
 from torchrl_has.agent import HASConfig  # noqa: E402
+from torchrl_has.objectives.fast import FastSACLoss  # noqa: E402
 from torchrl_has.train import Trainer, TrainConfig  # noqa: E402
 
 
-def make_trainer(algorithm: str, args, on_batch) -> tuple[Trainer, dict, int]:
+CASES = ("sac", "has", "has_autograd")
+
+
+def make_trainer(case: str, args, on_batch) -> tuple[Trainer, dict, int]:
+    """``has_autograd``: HAS whose fast SAC losses backpropagate through autograd instead of
+    their hand-written gradients (the same losses and gradients)."""
+    high = args.upf / 3 if args.high_upf is None else args.high_upf
+    disc = args.upf / 4 if args.disc_upf is None else args.disc_upf
     cfg = TrainConfig(
-        task=args.task, algorithm=algorithm, total_frames=args.frames, warmup_frames=256,
-        num_envs=args.envs, frames_per_batch=50 // args.envs * args.envs,
-        low_updates_per_frame=args.upf, high_updates_per_frame=args.upf / 3,
-        discriminator_updates_per_frame=args.upf / 4, eval_interval=10**9, eval_episodes=1,
+        task=args.task, algorithm="sac" if case == "sac" else "has", total_frames=args.frames,
+        warmup_frames=256, num_envs=args.envs, frames_per_batch=50 // args.envs * args.envs,
+        low_updates_per_frame=args.upf, high_updates_per_frame=high,
+        discriminator_updates_per_frame=disc, eval_interval=10**9, eval_episodes=1,
         checkpoint_interval=0, agent=HASConfig(),
     )
     timing = {"collect": 0.0, "process": 0.0, "update": 0.0}
@@ -41,7 +51,12 @@ def make_trainer(algorithm: str, args, on_batch) -> tuple[Trainer, dict, int]:
                 timing[key] += metrics[f"time/{key}"]
 
     frames = cfg.total_frames - cfg.warmup_frames - cfg.frames_per_batch
-    return Trainer(cfg, log_metrics=log, on_batch=on_batch), timing, frames
+    trainer = Trainer(cfg, log_metrics=log, on_batch=on_batch)
+    if case == "has_autograd":
+        agent = trainer.agent
+        agent._low_forward = FastSACLoss(agent.low_loss, hand_written_gradients=False)
+        agent._high_forward = FastSACLoss(agent.high_loss, hand_written_gradients=False)
+    return trainer, timing, frames
 
 
 def interleaved_loops(algorithms: list[str], args) -> dict[str, tuple[float, dict]]:
@@ -96,14 +111,21 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3000)
     parser.add_argument("--upf", type=float, default=1.0, help="low-level / SAC updates per env step")
     parser.add_argument("--envs", type=int, default=1, help="envs stepped together (SerialEnv)")
+    parser.add_argument("--high-upf", type=float, default=None, help="HAS high level (default upf/3)")
+    parser.add_argument("--disc-upf", type=float, default=None, help="discriminator (default upf/4)")
+    parser.add_argument("--cases", default="sac,has", help=f"two or more of {CASES}, interleaved")
     args = parser.parse_args()
+    cases = args.cases.split(",")
+    if len(cases) < 2 or set(cases) - set(CASES):
+        parser.error(f"--cases: two or more of {CASES}, got {args.cases!r}")
     torch.set_num_threads(1)
     rows = []
-    for algorithm, (fps, t) in interleaved_loops(["sac", "has"], args).items():
-        rows.append([algorithm, fps, t["collect"], t["process"], t["update"], str(t["updates"])])
-    rows.append(["has / sac", rows[1][1] / rows[0][1], "", "", "", ""])
+    for case, (fps, t) in interleaved_loops(cases, args).items():
+        rows.append([case, fps, t["collect"], t["process"], t["update"], str(t["updates"])])
+    rows.append([f"{cases[1]} / {cases[0]}", rows[1][1] / rows[0][1], "", "", "", ""])
     print(f"{args.task}, {args.frames} env steps, {args.envs} env(s), {args.upf} low-level/SAC updates "
-          f"per step, {machine()}\n")
+          f"per step (high {args.high_upf}, discriminator {args.disc_upf}; None: upf/3, upf/4), "
+          f"{machine()}\n")
     print(table(["loop", "frames/s", "collect ms/frame", "process ms/frame", "update ms/frame", "updates"], rows))
 
 

@@ -31,10 +31,10 @@ import torch  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm import tqdm  # noqa: E402
-from utils import Loggers, make_train_config, write_summary  # noqa: E402
+from utils import FIELD_KEYS, Loggers, make_train_config, write_summary  # noqa: E402
 
 from torchrl_has.checkpoint import CheckpointError  # noqa: E402
-from torchrl_has.settings import ConfigError  # noqa: E402
+from torchrl_has.settings import ConfigError, describe, matches  # noqa: E402
 from torchrl_has.train import Trainer, TrainingStopped  # noqa: E402
 
 
@@ -44,25 +44,35 @@ RESUMABLE_KEYS = ("collector.total_frames", "checkpoint.interval", "logger.backe
                   "logger.wandb_mode", "logger.project")
 
 
-def resume_config(run_dir: Path, overrides: list[str]) -> DictConfig:
-    """The run's own config (``.hydra/config.yaml``) with the overrides a resume allows."""
+def resume_config(run_dir: Path, overrides: list[str]) -> tuple[DictConfig, int | None]:
+    """The run's own config (``.hydra/config.yaml``) with the overrides a resume allows,
+    and the new budget if ``collector.total_frames`` extends the run (checked against the
+    checkpoint's env steps once it has loaded)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
+    if not run_dir.is_dir():
+        raise ConfigError("resume", str(run_dir), "an existing run directory")
     saved = run_dir / ".hydra" / "config.yaml"
     if not saved.exists():
         raise ConfigError("resume", str(run_dir), "a run directory of recipes/train.py "
                           f"(it has no {saved.relative_to(run_dir)}; a run started from "
                           "Python resumes with Trainer.resume)")
     cfg = OmegaConf.load(saved)
+    extend_to = None
     for override in OverridesParser.create().parse_overrides(overrides):
         key = override.key_or_group
         if key not in RESUMABLE_KEYS:
             raise ConfigError(key, override.input_line, f"unchanged on a resume ("
                               f"a resume continues the run in {run_dir} with its own settings and "
                               f"may change only {', '.join(RESUMABLE_KEYS)})")
-        OmegaConf.update(cfg, key, override.value(), merge=False)
+        if key == "collector.total_frames":
+            extend_to = override.value()
+            if not matches(extend_to, int):
+                raise ConfigError(key, extend_to, describe(int))
+        else:
+            OmegaConf.update(cfg, key, override.value(), merge=False)
     cfg.resume = str(run_dir)
-    return cfg
+    return cfg, extend_to
 
 
 def run(cfg: DictConfig, run_dir: Path, *, extend_to: int | None = None) -> int:
@@ -84,7 +94,10 @@ def run(cfg: DictConfig, run_dir: Path, *, extend_to: int | None = None) -> int:
     # Build (or restore) the run; loggers start only once a checkpoint has loaded, so a
     # failed resume leaves the run directory as it was.
     if cfg.resume:
-        trainer = Trainer.resume(run_dir, total_frames=extend_to, on_batch=on_batch)
+        try:
+            trainer = Trainer.resume(run_dir, total_frames=extend_to, on_batch=on_batch)
+        except ConfigError as err:
+            raise err.renamed(FIELD_KEYS) from None
         print(f"resuming {run_dir} at env step {trainer.frames}")
     else:
         trainer = Trainer(train_cfg, run_dir, on_batch=on_batch)
@@ -148,9 +161,8 @@ def cli(argv: list[str]) -> int | None:
     run_dir = Path(resume[-1].split("=", 1)[1]).expanduser()
     overrides = [a for a in argv if not a.startswith("resume=")]
     try:
-        cfg = resume_config(run_dir, overrides)
-        extend = any(a.split("=", 1)[0] == "collector.total_frames" for a in overrides)
-        return run(cfg, run_dir, extend_to=cfg.collector.total_frames if extend else None)
+        cfg, extend_to = resume_config(run_dir, overrides)
+        return run(cfg, run_dir, extend_to=extend_to)
     except (ConfigError, CheckpointError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -68,6 +68,17 @@ RECIPE_KEYS = {"variant_name": str, "resume": str | None, "logger.backends": lis
                "logger.wandb_mode": str, "logger.project": str, "logger.exp_name": str | None}
 
 
+def _leaf_keys(cfg, prefix: str = "") -> list[str]:
+    keys = []
+    for key in cfg.keys():
+        value = cfg._get_node(key)
+        if OmegaConf.is_dict(value):
+            keys += _leaf_keys(value, f"{prefix}{key}.")
+        else:
+            keys.append(f"{prefix}{key}")
+    return keys
+
+
 def make_train_config(cfg: DictConfig) -> TrainConfig:
     """Maps the hydra config onto :class:`TrainConfig` and validates it before any work.
 
@@ -75,6 +86,11 @@ def make_train_config(cfg: DictConfig) -> TrainConfig:
         ConfigError: naming the recipe key (``optim.lr``), the value and the type or range
             expected.
     """
+    known = set(KEYS) | set(RECIPE_KEYS)
+    for key in _leaf_keys(cfg):
+        if key not in known and key.split(".")[0] not in ("defaults", "hydra"):  # e.g. a "+key=value" typo: it would be ignored silently
+            raise ConfigError(key, OmegaConf.select(cfg, key),
+                              "absent: it is not a setting of recipes/config.yaml")
     for key, hint in RECIPE_KEYS.items():
         value = OmegaConf.select(cfg, key, default=None)
         value = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value

@@ -279,3 +279,20 @@ def test_a_checkpoint_config_without_the_newer_settings_rebuilds_the_agent_it_wa
     assert (agent.beta_scale, agent.low_level_input, agent.low_level_action_scale) == ("none", "observation", 1.0)
     # a config that has them keeps its own
     assert config_from_dict(dataclasses.asdict(TrainConfig())).agent == TrainConfig().agent
+
+
+def test_an_extended_resume_keeps_the_incentive_horizon_it_started_with(tmp_path):
+    cfg = recipe_config("variant=has", *TINY)
+    _stopped_by_ctrl_c(cfg, tmp_path, at_frames=5 * cfg.frames_per_batch)
+    resumed = Trainer.resume(tmp_path, total_frames=2 * cfg.total_frames)
+    try:
+        assert resumed.cfg.total_frames == 2 * cfg.total_frames
+        assert resumed.cfg.agent.total_steps == cfg.total_frames  # T of Eq. 8 does not jump
+        resumed.run()
+    finally:
+        resumed.close()
+    again = Trainer.resume(tmp_path)  # the extended run's checkpoint keeps both
+    again.close()
+    assert (again.cfg.total_frames, again.cfg.agent.total_steps) == (2 * cfg.total_frames, cfg.total_frames)
+    with pytest.raises(ValueError, match="already trained"):
+        Trainer.resume(tmp_path, total_frames=cfg.total_frames)

@@ -178,7 +178,7 @@ class TrainConfig:
                               "collected per batch", related=("frames_per_batch", "action_repeat"))
         if self.warmup_frames >= self.total_frames:
             raise ConfigError("warmup_frames", self.warmup_frames,
-                              f"< total_frames ({self.total_frames}), or no update would run",
+                              f"< total_frames ({self.total_frames}) for any update to run",
                               related=("total_frames",))
         if self.batch_size > self.buffer_size:
             raise ConfigError("batch_size", self.batch_size,
@@ -627,8 +627,9 @@ class Trainer:
         if total_frames is not None:
             check_positive_int("total_frames", total_frames)
             if total_frames < state["frames"]:
-                raise ValueError(f"total_frames={total_frames} is below the {state['frames']} "
-                                 "env steps this run has already trained")
+                raise ConfigError("total_frames", total_frames, f">= the {state['frames']} env "
+                                  "steps this run has already trained")
+            dataclasses.replace(cfg, total_frames=total_frames).validate()
         # built with the horizon it started with (an extended run's config keeps both)
         trainer = cls(dataclasses.replace(cfg, total_frames=cfg.agent.total_steps), run_dir, **kwargs)
         trainer.cfg = dataclasses.replace(trainer.cfg, total_frames=total_frames or cfg.total_frames)

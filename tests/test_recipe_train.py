@@ -1,0 +1,136 @@
+"""recipes/train.py and recipes/sweep.py as a user runs them: a stop by signal, a resume of
+the run's own settings, refused overrides and unreadable checkpoints (in subprocesses)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_has.checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAIN = ROOT / "recipes" / "train.py"
+sys.path.insert(0, str(ROOT / "recipes"))
+import sweep  # noqa: E402
+
+# flat SAC on the toy, small and slow enough per step to be stopped part-way
+RUN = ["variant=sac", "env.task=PointMass", "seed=1", "logger.backends=[csv]",
+       "collector.total_frames=100000", "collector.frames_per_batch=12", "env.num_envs=2",
+       "collector.warmup_frames=24", "replay_buffer.batch_size=8", "replay_buffer.size=1000",
+       "network.hidden=[8]", "eval.interval=2", "eval.episodes=2", "eval.envs=2",
+       "checkpoint.interval=2"]
+
+
+def _env() -> dict:
+    return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+
+
+def _train(args, cwd, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(TRAIN), *args], cwd=cwd, env=_env(),
+                          capture_output=True, text=True, timeout=300, **kwargs)
+
+
+def _tree(path: Path) -> dict[str, str]:
+    return {str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def stopped_run(tmp_path_factory):
+    """A sac run stopped by SIGINT after its first logged batches: (cwd, run dir, exit code)."""
+    cwd = tmp_path_factory.mktemp("cwd")
+    run_dir = cwd / "X"
+    proc = subprocess.Popen([sys.executable, str(TRAIN), *RUN, f"hydra.run.dir={run_dir}"],
+                            cwd=cwd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    # the handler is installed once batches are logged: wait for a checkpoint to exist
+    deadline = time.time() + 240
+    while not (run_dir / PREVIOUS_CHECKPOINT).exists() and proc.poll() is None:
+        assert time.time() < deadline, "the run wrote no checkpoint"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    return cwd, run_dir, proc.returncode, out
+
+
+def test_a_run_stopped_by_sigint_exits_130_with_its_checkpoint(stopped_run):
+    _, run_dir, code, out = stopped_run
+    assert code == 130, out
+    assert "continue with: python recipes/train.py resume=" in out
+    assert (run_dir / CHECKPOINT).exists()
+
+
+def test_a_resumed_sac_run_stays_the_sac_run_it_was(stopped_run, tmp_path):
+    cwd, run_dir, _, _ = stopped_run
+    work = tmp_path / "X"
+    subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
+    frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]
+    saved_config = (work / ".hydra" / "config.yaml").read_bytes()
+    result = _train([f"resume={work}", f"collector.total_frames={frames + 24}"], cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((work / "summary.json").read_text())
+    assert (summary["variant"], summary["task"], summary["seed"]) == ("sac", "PointMass", 1)
+    assert summary["frames"] == frames + 24
+    assert summary["session"]["from_frame"] == frames and summary["session"]["frames"] == 24
+    assert summary["wall_clock_s"] > summary["session"]["wall_clock_s"]
+    assert "sac on PointMass, seed 1" in result.stdout
+    # the run's own logging: its CSV folder, no wandb; no new run directory; config kept
+    assert [p.name for p in (work / "csv").iterdir()] == ["sac_PointMass_s1"]
+    assert not (work / "wandb").exists()
+    assert not (tmp_path / "runs").exists()
+    assert (work / ".hydra" / "config.yaml").read_bytes() == saved_config
+    # the CSV holds each env step once
+    steps = [line.split(",")[0] for line in
+             (work / "csv" / "sac_PointMass_s1" / "scalars" / "train" / "goal_visit_rate.csv").read_text().split()]
+    assert len(steps) == len(set(steps))
+
+
+def test_an_override_a_resume_may_not_change_is_refused_by_name(stopped_run):
+    _, run_dir, _, _ = stopped_run
+    before = _tree(run_dir)
+    result = _train([f"resume={run_dir}", "seed=3"], cwd=run_dir.parent)
+    assert result.returncode == 2
+    assert "error: seed must be unchanged on a resume" in result.stderr
+    assert "got 'seed=3'" in result.stderr
+    assert _tree(run_dir) == before
+
+
+def test_a_resume_with_no_readable_checkpoint_says_so_and_touches_nothing(stopped_run, tmp_path):
+    _, run_dir, _, _ = stopped_run
+    work = tmp_path / "X"
+    subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
+    for name in (CHECKPOINT, PREVIOUS_CHECKPOINT):
+        os.truncate(work / name, (work / name).stat().st_size // 2)
+    before = _tree(work)
+    result = _train([f"resume={work}"], cwd=tmp_path)
+    assert result.returncode == 2
+    assert "error: no readable checkpoint in" in result.stderr
+    assert "damaged or incomplete" in result.stderr
+    assert _tree(work) == before
+
+
+def test_a_mistyped_setting_exits_2_naming_it(tmp_path):
+    result = _train(["optim.lr=abc", "env.task=PointMass"], cwd=tmp_path)
+    assert result.returncode == 2
+    assert "error: optim.lr must be a number (float), got 'abc'" in result.stderr
+
+
+def test_the_sweep_reports_stopped_runs_as_stopped_and_resumable(tmp_path, capsys):
+    codes = {"ok": 0, "int": 130, "term": 143, "bad": 1}
+    pending = [(tmp_path / name, [sys.executable, "-c", f"raise SystemExit({code})"])
+               for name, code in codes.items()]
+    stopped, failed = [], []
+    sweep._run_all(pending, [], stopped, failed, jobs=2)
+    assert sorted(p.name for p in stopped) == ["int", "term"]
+    assert [p.name for p in failed] == ["bad"]
+    out = capsys.readouterr().out
+    assert "finished: " in out and "stopped (130), resumable" in out and "FAILED (1)" in out
