@@ -1,8 +1,8 @@
 """The training loop: frames/s of the `has` and `sac` recipes at the same updates per frame.
 
     python benchmarks/bench_loop.py [--task FetchReach] [--frames 3000] [--upf 1.0] [--envs 1]
-    # the recipe's update rates; HAS with hand-written gradients against autograd only:
-    python benchmarks/bench_loop.py --upf 0.5 --high-upf 0.25 --disc-upf 0.25 --cases has,has_autograd
+    # the recipe's update rates:
+    python benchmarks/bench_loop.py --upf 0.5 --high-upf 0.25 --disc-upf 0.25
 
 Both runs use the Trainer as the recipes do (HAS: its low level at ``--upf`` updates per
 env step plus its high level and discriminator; SAC: ``--upf``), no evaluation until the
@@ -24,16 +24,13 @@ from _common import machine, table  # noqa: E402
 import torch  # noqa: E402
 
 from torchrl_has.agent import HASConfig  # noqa: E402
-from torchrl_has.objectives.fast import FastSACLoss  # noqa: E402
 from torchrl_has.train import Trainer, TrainConfig  # noqa: E402
 
 
-CASES = ("sac", "has", "has_autograd")
+CASES = ("sac", "has")
 
 
 def make_trainer(case: str, args, on_batch) -> tuple[Trainer, dict, int]:
-    """``has_autograd``: HAS whose fast SAC losses backpropagate through autograd instead of
-    their hand-written gradients (the same losses and gradients)."""
     high = args.upf / 3 if args.high_upf is None else args.high_upf
     disc = args.upf / 4 if args.disc_upf is None else args.disc_upf
     cfg = TrainConfig(
@@ -51,12 +48,7 @@ def make_trainer(case: str, args, on_batch) -> tuple[Trainer, dict, int]:
                 timing[key] += metrics[f"time/{key}"]
 
     frames = cfg.total_frames - cfg.warmup_frames - cfg.frames_per_batch
-    trainer = Trainer(cfg, log_metrics=log, on_batch=on_batch)
-    if case == "has_autograd":
-        agent = trainer.agent
-        agent._low_forward = FastSACLoss(agent.low_loss, hand_written_gradients=False)
-        agent._high_forward = FastSACLoss(agent.high_loss, hand_written_gradients=False)
-    return trainer, timing, frames
+    return Trainer(cfg, log_metrics=log, on_batch=on_batch), timing, frames
 
 
 def interleaved_loops(algorithms: list[str], args) -> dict[str, tuple[float, dict]]:

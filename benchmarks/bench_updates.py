@@ -1,7 +1,6 @@
 """Update speed: each HAS learner, one full HAS update step, TorchRL's stock SACLoss update
 and a plain-PyTorch SAC update of the same shapes, against the arithmetic bound. The HAS
-levels run three ways: TorchRL's SACLoss (reference), FastSACLoss with autograd, and
-FastSACLoss with its hand-written gradients (the default).
+levels run two ways: TorchRL's SACLoss (reference) and FastSACLoss (the default).
 
     python benchmarks/bench_updates.py [--batch 256] [--n 10] [--rounds 9]
 
@@ -52,9 +51,7 @@ def sac_like_flops(obs: int, act: int, extra: int, batch: int, extra_target_pass
     on (s, a) and on (s, a~) (+ ``extra_target_passes`` no-grad passes). Backward, at
     2x a forward where weights and inputs need gradients and 1x where only inputs do:
     the actor on s (2x), the critics on (s, a) (2x) and on (s, a~) (1x: their
-    parameters are detached there). The same count for every path: FastSACLoss's
-    hand-written gradients take that last backward through one head per row (half of it),
-    so they do ~6% less arithmetic than counted.
+    parameters are detached there). The same count for every path.
     """
     actor = mlp_flops(obs + extra, 2 * act, batch)
     twin = 2 * mlp_flops(obs + extra + act, 1, batch)
@@ -75,8 +72,6 @@ FLOPS = {
 }
 FLOPS["HAS low level, reference path (TorchRL SACLoss)"] = FLOPS["HAS low level (SAC on r_in)"]
 FLOPS["HAS high level, reference path"] = FLOPS["HAS high level (SAC, Eq. 6)"]
-FLOPS["HAS low level, fast path through autograd"] = FLOPS["HAS low level (SAC on r_in)"]
-FLOPS["HAS high level, fast path through autograd"] = FLOPS["HAS high level (SAC, Eq. 6)"]
 FLOPS["HAS full step (one of each)"] = lambda b: sum(
     FLOPS[k](b) for k in ("HAS low level (SAC on r_in)", "HAS high level (SAC, Eq. 6)", "HAS discriminator"))
 
@@ -168,20 +163,14 @@ def has_learners(b: int):
     from torchrl.data import Bounded
 
     from torchrl_has.agent import HASAgent, HASConfig
-    from torchrl_has.objectives.fast import FastSACLoss
 
     agent = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
     reference = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)),
                          fast_losses=False)
-    autograd = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
-    autograd._low_forward = FastSACLoss(autograd.low_loss, hand_written_gradients=False)
-    autograd._high_forward = FastSACLoss(autograd.high_loss, hand_written_gradients=False)
     low, high = low_batch(b), high_batch(b)
     fns = {
         "HAS low level, reference path (TorchRL SACLoss)": lambda: reference.update_low(low.clone()),
         "HAS high level, reference path": lambda: reference.update_high(high.clone()),
-        "HAS low level, fast path through autograd": lambda: autograd.update_low(low.clone()),
-        "HAS high level, fast path through autograd": lambda: autograd.update_high(high.clone()),
         "HAS low level (SAC on r_in)": lambda: agent.update_low(low.clone()),
         "HAS high level (SAC, Eq. 6)": lambda: agent.update_high(high.clone()),
         "HAS discriminator": lambda: agent.update_discriminator(low.clone()),

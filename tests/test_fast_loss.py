@@ -44,14 +44,6 @@ def _batch() -> TensorDict:
     }, [B])
 
 
-def _fast(loss, path: str) -> FastSACLoss:
-    assert FastSACLoss(loss).hand_written_gradients  # the library's networks get them by default
-    # "autograd": the path of networks the hand-written gradients do not cover
-    fast = FastSACLoss(loss, hand_written_gradients=path == "hand-written")
-    assert fast.hand_written_gradients == (path == "hand-written")
-    return fast
-
-
 def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
     for p in loss.parameters():
         p.grad = None
@@ -63,10 +55,9 @@ def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
     return {k: out[k].detach().clone() for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha")}, grads
 
 
-@pytest.mark.parametrize("path", ["hand-written", "autograd"])
 @pytest.mark.parametrize("level", ["low", "high"])
 @pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap"])
-def test_fast_path_gives_the_reference_losses_and_gradients(level, case, path):
+def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
     # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian;
     # "q_gap": the scale-free switch in the high level's target (its running scale is
@@ -97,7 +88,7 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case, path):
     td = _batch()
     ref_out, ref_grads = _losses_and_grads(loss, compute(loss), td)
     ref_scale = None if scale is None else scale.value().clone()
-    fast_out, fast_grads = _losses_and_grads(loss, compute(_fast(loss, path)), td)
+    fast_out, fast_grads = _losses_and_grads(loss, compute(FastSACLoss(loss)), td)
     if scale is not None:  # both paths merged the same gaps
         torch.testing.assert_close(scale.value(), ref_scale)
         assert ref_scale.item() != pytest.approx(0.05)
@@ -111,45 +102,17 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case, path):
 
 
 @pytest.mark.parametrize("weights", [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (2.0, -0.5, 3.0)])
-def test_hand_written_gradients_follow_each_loss_and_its_weight(weights):
+def test_fast_gradients_follow_each_loss_and_its_weight(weights):
     # a single loss's backward reaches only the parameters that loss trains, and a weighted
     # sum scales each loss's gradients, as autograd through the reference does
     agent = _agent()
     loss = agent.low_loss
     td = _batch()
     _, ref_grads = _losses_and_grads(loss, loss, td, weights)
-    _, fast_grads = _losses_and_grads(loss, _fast(loss, "hand-written"), td, weights)
+    _, fast_grads = _losses_and_grads(loss, FastSACLoss(loss), td, weights)
     assert fast_grads.keys() == ref_grads.keys() and ref_grads
     for name, grad in ref_grads.items():
         torch.testing.assert_close(fast_grads[name], grad, rtol=1e-4, atol=1e-6, msg=name)
-
-
-def test_min_head_gradient_is_autograds_through_the_minimum():
-    from torchrl_has.modules._nets import relu_mlp_forward, stacked_mlp
-    from torchrl_has.objectives.fast import _min_head_input_grad
-
-    g = torch.Generator().manual_seed(3)
-    sizes = [(9, 5), (16, 9), (16, 16), (1, 16)]  # three hidden layers, three heads
-
-    def near(*shape):  # three heads near one network, so that each has the minimum somewhere
-        return torch.randn(*shape, generator=g) + 0.3 * torch.randn(3, *shape, generator=g)
-
-    layers = [(near(o, i) / i**0.5, near(o)) for o, i in sizes]
-    x = torch.randn(40, 5, generator=g)
-    layers_tied = [(w.clone(), b.clone()) for w, b in layers]
-    for w, b in layers_tied:  # heads 0 and 1 equal: ties go to the first minimum, as min's backward
-        w[1], b[1] = w[0], b[0]
-    chosen = []
-    for ls in (layers, layers_tied):
-        out, acts = relu_mlp_forward(ls, x)
-        head = out.min(0)[1].squeeze(-1)
-        chosen.append(set(head.tolist()))
-        xg = x.clone().requires_grad_(True)
-        (-0.25 * stacked_mlp(ls, xg).min(0)[0].sum()).backward()
-        got = _min_head_input_grad(ls, acts, head, -0.25, slice(1, 4))
-        torch.testing.assert_close(got, xg.grad[:, 1:4])
-    assert chosen[0] == {0, 1, 2}  # every head's path is exercised
-    assert 0 in chosen[1] and 1 not in chosen[1]
 
 
 def test_a_different_seed_changes_the_sampled_losses():
@@ -194,26 +157,8 @@ def test_foreach_soft_update_gives_the_targets_of_torchrl_soft_update():
     assert not all(torch.equal(t, m) for (t, _), m in zip(targets, moved.values(True, True)))
 
 
-def test_hand_written_losses_backpropagate_one_by_one_and_once_each():
-    # as the reference, whose three losses have separate graphs: one backward per loss
-    agent = _agent()
-    loss = agent.low_loss
-    td = _batch()
-    _, ref_grads = _losses_and_grads(loss, loss, td)
-    for p in loss.parameters():
-        p.grad = None
-    torch.manual_seed(123)
-    out = _fast(loss, "hand-written")(td.clone())
-    for key in ("loss_qvalue", "loss_actor", "loss_alpha"):
-        out[key].backward()
-    for name, p in loss.named_parameters():
-        torch.testing.assert_close(p.grad, ref_grads[name], rtol=1e-4, atol=1e-6, msg=name)
-    with pytest.raises(RuntimeError, match="backpropagated once"):
-        out["loss_actor"].backward()
-
-
-def test_a_fixed_alpha_takes_the_autograd_path_and_keeps_the_reference_math():
-    # log_alpha is then a buffer, which the hand-written gradients do not cover
+def test_a_fixed_alpha_keeps_the_reference_math():
+    # log_alpha is then a buffer: no alpha gradient, alpha held where it was set
     from torchrl.objectives import ValueEstimators
 
     from torchrl_has.objectives import LowLevelSACLoss
@@ -223,7 +168,6 @@ def test_a_fixed_alpha_takes_the_autograd_path_and_keeps_the_reference_math():
                            alpha_init=0.3, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
     loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
     fast = FastSACLoss(loss)
-    assert not fast.hand_written_gradients
     td = _batch()
     ref_out, ref_grads = _losses_and_grads(loss, loss, td)
     fast_out, fast_grads = _losses_and_grads(loss, fast, td)

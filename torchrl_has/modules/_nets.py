@@ -61,28 +61,13 @@ def stacked_linear_layers(params) -> list[tuple[torch.Tensor, torch.Tensor]] | N
 
 def stacked_mlp(layers: list[tuple[torch.Tensor, torch.Tensor]], x: torch.Tensor) -> torch.Tensor:
     """A ReLU MLP of every head at once on ``x`` ([..., in]) -> [heads, ..., out]: one
-    batched matmul per layer over the stacked parameters."""
-    out, _ = relu_mlp_forward(layers, x)
-    return out.reshape(out.shape[0], *x.shape[:-1], out.shape[-1])
-
-
-def relu_mlp_forward(layers: list[tuple[torch.Tensor, torch.Tensor]], x: torch.Tensor):
-    """A ReLU MLP on ``x``: plain ([out, in] weights, ``x`` [B, in] -> [B, out]) or stacked
-    heads ([heads, out, in] weights, ``x`` [..., in] -> [heads, prod(...), out]). Returns the
-    output and each layer's input (what a hand-written backward needs)."""
-    stacked = layers[0][0].dim() == 3
-    if stacked:
-        x = x.reshape(1, -1, x.shape[-1]).expand(layers[0][0].shape[0], -1, -1)
-    acts, h = [], x
+    batched matmul per layer over the stacked ([heads, out, in]) parameters."""
+    h = x.reshape(1, -1, x.shape[-1]).expand(layers[0][0].shape[0], -1, -1)
     for i, (w, b) in enumerate(layers):
-        acts.append(h)
-        if stacked:
-            h = torch.baddbmm(b.unsqueeze(-2), h, w.transpose(-1, -2))
-        else:
-            h = torch.addmm(b, h, w.t())
+        h = torch.baddbmm(b.unsqueeze(-2), h, w.transpose(-1, -2))
         if i < len(layers) - 1:
             h = torch.relu_(h)  # the matmul's backward does not need its output
-    return h, acts
+    return h.reshape(h.shape[0], *x.shape[:-1], h.shape[-1])
 
 
 def is_relu_mlp(module: nn.Module) -> bool:

@@ -17,19 +17,11 @@ its optimiser, target updater and checkpoints are unchanged):
 - the target: TD(0) with SAC's V(s') (low level) or the Eq. 6 V(s') (high level), where
   Q(s', o+) and Q(s', o_t) share one pass.
 
-For this library's networks (a :class:`~torchrl_has.modules._nets.NormalHead` actor and
-``make_critic`` twin critics, ReLU MLPs both) the gradients are written by hand and the
-three losses are one autograd node (:class:`_HandWrittenGrads`), so ``backward()`` and the
-optimiser are used as before. Beside skipping autograd's graph, that allows two things
-autograd cannot do with the same result:
+The losses backpropagate through autograd, over plain tensors. (A hand-written backward of
+the same losses was 4-11% faster in the training loop, under the 10% that would pay for a
+second implementation of backpropagation; docs/PERFORMANCE.md has the figures.)
 
-- the actor-loss critic pass backpropagates each row through the head that gave its
-  minimum only (:func:`_min_head_input_grad`): half of a twin critic's backward;
-- the actor runs once on s' and s stacked (the s' half needs no gradient), and the online
-  critics once on (s, a) and (s, a~) stacked (weight gradients from the first half only).
-
-Other networks or distributions take the autograd path over the same math.
-``tests/test_fast_loss.py`` checks that both paths give the reference path's losses and
+``tests/test_fast_loss.py`` checks that the fast path gives the reference path's losses and
 gradients on the same batch and seed (also with clamped actions, non-unit bounds, single
 losses and weighted sums of them).
 """
@@ -41,13 +33,11 @@ import math
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
-from tensordict.nn import NormalParamExtractor
-from tensordict.nn.utils import biased_softplus
 from torchrl.modules.distributions import TanhNormal
 from torchrl.objectives import SoftUpdate
 from torchrl.objectives.sac import compute_rsample_log_prob
 
-from torchrl_has.modules._nets import NormalHead, is_relu_mlp, relu_mlp_forward, stacked_linear_layers, stacked_mlp
+from torchrl_has.modules._nets import is_relu_mlp, stacked_linear_layers, stacked_mlp
 from torchrl_has.objectives.high_level import HighLevelSACLoss
 from torchrl_has.objectives.low_level import LowLevelSACLoss
 
@@ -59,19 +49,12 @@ class FastSACLoss:
         loss: a :class:`LowLevelSACLoss` or :class:`HighLevelSACLoss` built on this
             library's networks (``make_intra_option_policy`` / ``make_option_policy``
             actors, ``make_critic`` twin critics), with smooth-L1 critic loss and TD(0).
-        hand_written_gradients: use the hand-written gradients where they apply (see the
-            module's docstring); ``False``: the same math through autograd.
-
-    Attributes:
-        hand_written_gradients: whether the hand-written gradients are used.
 
     Returns (when called): a dict with ``loss_actor``, ``loss_qvalue``, ``loss_alpha`` and
-    ``alpha``, as the loss's own output. With gradients enabled and this library's networks
-    the three losses share one autograd node with hand-written gradients (see the module's
-    docstring): each of them, or any weighted sum, can be backpropagated once.
+    ``alpha``, as the loss's own output.
     """
 
-    def __init__(self, loss: LowLevelSACLoss | HighLevelSACLoss, hand_written_gradients: bool = True) -> None:
+    def __init__(self, loss: LowLevelSACLoss | HighLevelSACLoss) -> None:
         if not isinstance(loss, (LowLevelSACLoss, HighLevelSACLoss)):
             raise TypeError(f"FastSACLoss takes a LowLevelSACLoss or HighLevelSACLoss, got {type(loss).__name__}")
         if loss.loss_function != "smooth_l1" or type(loss.value_estimator).__name__ != "TD0Estimator":
@@ -97,32 +80,6 @@ class FastSACLoss:
             raise ValueError("FastSACLoss reproduces critics that are ReLU MLPs (make_critic) only")
         self.online = self._layers(loss.qvalue_network_params)
         self.target = self._layers(loss.target_qvalue_network_params)
-        self._manual = self._manual_parts() if hand_written_gradients else None
-        self.hand_written_gradients = self._manual is not None
-
-    def _manual_parts(self):
-        """What the hand-written gradients need, or ``None`` where they do not apply (then
-        autograd runs the same math): a tanh-normal actor (:class:`NormalHead`: a ReLU MLP
-        and TensorDict's biased-softplus scale, whose floor is never hit)."""
-        head = self.actor_net
-        if self._bounds is None or not isinstance(head, NormalHead) or not is_relu_mlp(head.net):
-            return None
-        extract = head.extract
-        mapping = getattr(extract, "scale_mapping", None)
-        if type(extract) is not NormalParamExtractor or type(mapping) is not biased_softplus:
-            return None
-        if not mapping.min_val >= extract.scale_lb:  # else the clamp_min could cut the gradient
-            return None
-        layers = [(m.weight, m.bias) for m in head.net if isinstance(m, torch.nn.Linear)]
-        if any(b is None for _, b in layers):
-            return None
-        actor_params = [t for wb in layers for t in wb]
-        critic_params = [t for wb in self.online for t in wb]
-        params = [*actor_params, *critic_params, self.loss.log_alpha]
-        if {id(p) for p in params} != {id(p) for p in self.loss.parameters()}:
-            return None  # the loss trains something these gradients would not cover
-        return {"layers": layers, "bias": float(mapping.bias), "min": float(mapping.min_val),
-                "params": params}
 
     def _tanh_normal_bounds(self):
         """``None``: the distribution is not written out (any other class or setting is
@@ -179,11 +136,7 @@ class FastSACLoss:
 
     # --- the loss ----------------------------------------------------------------------------------
     def __call__(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
-        if self._manual is not None and torch.is_grad_enabled():
-            loss_actor, loss_qvalue, loss_alpha = _HandWrittenGrads.apply(self, td, *self._manual["params"])
-            return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
-                    "alpha": self.loss._alpha}
-        return self._autograd_losses(td)
+        return self._losses(td)
 
     def _target(self, td: TensorDictBase, sample) -> torch.Tensor:
         """The TD(0) target [B] (no gradient); ``sample`` draws (a', log pi(a'|s'))."""
@@ -209,7 +162,7 @@ class FastSACLoss:
             target = td.get(self.reward_key) + loss.value_estimator.gamma * not_terminated * next_value
             return target.squeeze(-1)
 
-    def _autograd_losses(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+    def _losses(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         loss = self.loss
         alpha = loss._alpha
         online = self.online
@@ -225,142 +178,6 @@ class FastSACLoss:
         loss_alpha = (-loss.log_alpha * (log_prob.detach() + loss.target_entropy)).mean()
         return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
                 "alpha": alpha}
-
-    # --- the same losses with hand-written gradients ------------------------------------------
-    def _actor_forward(self, next_inputs: list[torch.Tensor], inputs: list[torch.Tensor]):
-        """pi's tanh-normal draws at s' and at s as in :meth:`_sample` (the same ops, so the
-        same values, and the same two ``normal_`` draws in the reference's order), in one pass
-        over the stacked batch. Returns (a', log pi(a'|s')), (a~, log pi(a~|s)) and what the
-        gradient at s needs."""
-        m = self._manual
-        cat = lambda ts: ts[0] if len(ts) == 1 else torch.cat(ts, -1)  # noqa: E731
-        first = cat(next_inputs)
-        batch = first.shape[0]
-        out, acts = relu_mlp_forward(m["layers"], torch.cat([first, cat(inputs)], 0))
-        loc, pre = out.chunk(2, -1)
-        pre = pre + m["bias"]
-        scale = F.softplus(pre) + m["min"]  # NormalParamExtractor's biased softplus (its clamp never acts)
-        noise = torch.empty(loc.shape, dtype=loc.dtype, device=loc.device)
-        noise[:batch].normal_()
-        noise[batch:].normal_()
-        u = loc + noise * scale
-        squashed = _safe_tanh(u)
-        action, log_prob = self._action_and_log_prob(u, loc, scale, squashed)
-        saved = ([h[batch:] for h in acts], pre[batch:], scale[batch:], noise[batch:], squashed[batch:])
-        return (action[:batch], log_prob[:batch]), (action[batch:], log_prob[batch:]), saved
-
-    def _actor_backward(self, saved, grad_action: torch.Tensor, grad_log_prob: torch.Tensor):
-        """Gradients of pi's parameters given dL/d(action) [B, A] and dL/d(log_prob) (a scalar
-        for every row). With u = loc + noise * scale and a = tanh(u):
-        dL/dloc = dL/da (1 - a^2) + 2 dL/dlogp a (the Normal's two u - loc terms cancel, and
-        d log|da/du| / du = -2 tanh u), and dL/dscale = dL/dloc noise - dL/dlogp / scale."""
-        acts, pre, scale, noise, squashed = saved
-        if self._bounds:
-            grad_action = grad_action * self._bounds[1].to(grad_action.device, grad_action.dtype)
-        grad_loc = grad_action * (1 - squashed.pow(2)) + (2 * grad_log_prob) * squashed
-        grad_scale = grad_loc * noise - grad_log_prob / scale
-        grad_pre = grad_scale * torch.sigmoid(pre)  # softplus' derivative
-        return _mlp_backward(self._manual["layers"], acts, torch.cat([grad_loc, grad_pre], -1))
-
-    def _losses_and_grads(self, td: TensorDictBase):
-        """(loss_actor, loss_qvalue, loss_alpha) and the gradient of each with respect to the
-        parameters it trains (in ``self._manual["params"]`` order), without autograd."""
-        loss = self.loss
-        alpha = loss._alpha
-        online = self.online
-        next_sample, (action, log_prob), saved = self._actor_forward(
-            self._get(td, ("next",), self.actor_keys), self._get(td, (), self.actor_keys))
-        target = self._target(td, lambda _: next_sample).unsqueeze(-1)
-
-        # the online critics at (s, a) and (s, a~), one pass
-        batch = action.shape[0]
-        q, acts = relu_mlp_forward(online, torch.cat([self._critic_input(td, ()), self._critic_input(td, (), action)], 0))
-        pred, q_new = q[:, :batch], q[:, batch:]
-
-        # critic: sum over heads of the mean smooth-L1 (beta 1) error
-        error = pred - target
-        loss_qvalue = F.smooth_l1_loss(error, torch.zeros_like(error), reduction="none").sum(0).mean()
-        critic_grads = _mlp_backward(online, [h[:, :batch] for h in acts], error.clamp(-1.0, 1.0) / batch)
-
-        # actor: mean(alpha log pi - min_h Q_h(s, a~)), the critics' parameters held fixed
-        acts = [h[:, batch:] for h in acts]
-        q_min, head = q_new.min(0)
-        loss_actor = (alpha * log_prob - q_min.squeeze(-1)).mean()
-        start = sum(t.shape[-1] for t in self._get(td, (), self.critic_keys[: self.action_slot]))
-        grad_action = _min_head_input_grad(online, acts, head.squeeze(-1), -1.0 / batch,
-                                           slice(start, start + action.shape[-1]))
-        actor_grads = self._actor_backward(saved, grad_action, alpha / batch)
-
-        shifted = log_prob + loss.target_entropy
-        loss_alpha = (-loss.log_alpha.detach() * shifted).mean()
-        alpha_grad = -shifted.mean().reshape(loss.log_alpha.shape)
-        return (loss_actor, loss_qvalue, loss_alpha), (actor_grads, critic_grads, [alpha_grad])
-
-
-class _HandWrittenGrads(torch.autograd.Function):
-    """FastSACLoss's losses as one autograd node: the forward computes the losses and their
-    hand-written gradients, and the backward scales each loss's gradients by its incoming
-    gradient (each parameter is trained by one loss only). So ``loss.backward()`` (of a sum,
-    or of each loss in turn) and any optimiser work unchanged, without an autograd graph over
-    the networks."""
-
-    @staticmethod
-    def forward(ctx, fast: FastSACLoss, td: TensorDictBase, *params: torch.Tensor):
-        losses, grads = fast._losses_and_grads(td)
-        ctx.grads, ctx.sizes = list(grads), [len(g) for g in grads]
-        ctx.set_materialize_grads(False)
-        return losses
-
-    @staticmethod
-    def backward(ctx, *grad_losses):
-        out = [None, None]
-        for i, grad_loss in enumerate(grad_losses):
-            grads = ctx.grads[i]
-            if grad_loss is None:
-                out += [None] * ctx.sizes[i]
-                continue
-            if grads is None:  # handed out as .grad already, maybe changed since
-                raise RuntimeError("each of FastSACLoss's losses can be backpropagated once; compute them again")
-            ctx.grads[i] = None
-            if grad_loss.numel() == 1 and grad_loss.item() == 1.0:  # loss.backward(): no copy
-                out += grads
-            else:
-                out += torch._foreach_mul(grads, grad_loss)
-        return tuple(out)
-
-
-def _min_head_input_grad(layers, acts, head: torch.Tensor, scale: float, columns: slice) -> torch.Tensor:
-    """d(scale * min_h Q_h(x)) / d x[:, columns] [B, len(columns)] for stacked one-output
-    heads (``acts`` from :func:`~torchrl_has.modules._nets.relu_mlp_forward`): each row
-    backpropagates through the head that gave its minimum only (``head`` [B], the first
-    minimum, as ``min``'s backward), so a twin critic costs one head's backward, not two."""
-    heads = layers[0][0].shape[0]
-    grad_input = torch.empty(head.shape[0], columns.stop - columns.start,
-                             dtype=acts[0].dtype, device=acts[0].device)
-    for k in range(heads):
-        rows = (head == k).nonzero().squeeze(-1)
-        if rows.numel() == 0:
-            continue
-        grad = layers[-1][0][k].mul(scale).expand(rows.numel(), -1)  # d out / d last hidden
-        for i in range(len(layers) - 1, 0, -1):
-            h = acts[i][k].index_select(0, rows)
-            if i < len(layers) - 1:
-                grad = grad @ layers[i][0][k]
-            grad = torch.ops.aten.threshold_backward(grad, h, 0)
-        grad_input.index_copy_(0, rows, grad @ layers[0][0][k][:, columns])
-    return grad_input
-
-
-def _mlp_backward(layers, acts, grad: torch.Tensor) -> list[torch.Tensor]:
-    """The weight and bias gradients, in ``layers`` order, of the MLP that
-    :func:`~torchrl_has.modules._nets.relu_mlp_forward` ran, given ``grad`` = dL/d output."""
-    pairs = []
-    for i in range(len(layers) - 1, -1, -1):
-        h = acts[i]
-        pairs.append((grad.transpose(-1, -2) @ h, grad.sum(-2)))
-        if i > 0:
-            grad = torch.ops.aten.threshold_backward(grad @ layers[i][0], h, 0)  # ReLU's derivative
-    return [t for pair in reversed(pairs) for t in pair]
 
 
 class ForeachSoftUpdate(SoftUpdate):
