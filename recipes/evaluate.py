@@ -4,8 +4,9 @@ Loads RUN_DIR's checkpoint and runs ``--episodes`` deterministic episodes (both 
 with their means) once per rule of ``--switch``: ``sample`` switches with probability beta,
 ``greedy`` iff beta > 0.5 (``eval.switch``; HAS-SPEC "Evaluation"). Every rule meets the same
 episodes: the evaluation env is rebuilt with ``--seed`` and the torch generator reseeded before
-each. Prints, and writes to ``RUN_DIR/evaluate.json``, the success rate, return, option length
-and switch rate of each rule.
+each. Prints, and writes to ``RUN_DIR/evaluate.json``, the success rate, the reach and hold
+rates (the goal reached at some step; the share of the steps after it spent there), return,
+option length and switch rate of each rule.
 
 Example:
     MUJOCO_GL=egl python recipes/evaluate.py runs/sweeps/reach/has_s0 --episodes 100
@@ -65,8 +66,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     results = evaluate_switch_rules(args.run_dir, rules, args.episodes, args.seed)
     for rule, m in results.items():
-        print(f"{rule:>7}: success {m['success_rate']:.2f}, return {m['return']:.2f}, option length "
-              f"{m['option_length']:.2f}, switch rate {m['switch_rate']:.2f} ({args.episodes} episodes)")
+        hold = f", held {m['hold_rate']:.2f} of the steps after" if "hold_rate" in m else ""
+        print(f"{rule:>7}: success {m['success_rate']:.2f} (goal reached in {m['reach_rate']:.2f}"
+              f"{hold}), return {m['return']:.2f}, option length {m['option_length']:.2f}, "
+              f"switch rate {m['switch_rate']:.2f} ({args.episodes} episodes)")
     out = args.run_dir / "evaluate.json"
     out.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "results": results}, indent=2))
     print(f"written: {out}")

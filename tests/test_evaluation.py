@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
@@ -30,3 +31,24 @@ def test_recipe_writes_its_figures_and_refuses_bad_rules(pm_run, capsys):
     with pytest.raises(SystemExit):
         evaluate_recipe.main([str(pm_run), "--switch", "argmax"])
     assert "--switch takes sample, greedy" in capsys.readouterr().err
+
+
+def test_reach_and_hold_rates_by_hand():
+    from tensordict import TensorDict
+
+    from torchrl_has import _keys
+    from torchrl_has.evaluation import episode_metrics
+
+    def episode(inside):
+        t = torch.tensor(inside, dtype=torch.bool).unsqueeze(-1)
+        return TensorDict({"next": {_keys.IS_SUCCESS: t, _keys.REWARD: (~t).float() * -0.1}}, [len(inside)])
+
+    m = episode_metrics([
+        episode([0, 0, 1, 1, 1]),     # reached at step 2, held to the end: 3/3
+        episode([0, 1, 0, 0, 1, 0]),  # reached at step 1, then off: 2/5 held, fails
+        episode([0, 0, 0]),           # never reached
+    ])
+    assert m["success_rate"] == pytest.approx(1 / 3)
+    assert m["reach_rate"] == pytest.approx(2 / 3)
+    assert m["hold_rate"] == pytest.approx((1.0 + 0.4) / 2)
+    assert "hold_rate" not in episode_metrics([episode([0, 0])])

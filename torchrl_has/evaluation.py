@@ -34,16 +34,26 @@ def episode_metrics(episodes: list[TensorDictBase]) -> dict[str, float]:
     """Success rate, mean return, option length and switch rate over whole episodes.
 
     An episode succeeds when the goal holds at its last step (no penalty there).
+    ``reach_rate`` is the share of episodes in which the goal held at some step, and
+    ``hold_rate`` the share of steps from the first such step to the episode's end at which
+    it held (over the episodes that reached it; absent if none did): a policy that finds the
+    goal but drifts off it again has a reach rate above its success rate and a hold rate
+    below 1.
     """
     if not episodes:
         return {}
-    success = [float(ep.get(("next", _keys.IS_SUCCESS))[-1]) for ep in episodes]
+    inside = [ep.get(("next", _keys.IS_SUCCESS)).reshape(-1).bool() for ep in episodes]
+    success = [float(h[-1]) for h in inside]
     returns = [float(ep.get(("next", _keys.REWARD)).sum()) for ep in episodes]
+    held = [h[int(h.nonzero()[0]):].float().mean().item() for h in inside if h.any()]
     metrics = {
         "success_rate": sum(success) / len(success),
+        "reach_rate": len(held) / len(episodes),
         "return": sum(returns) / len(returns),
         "episode_length": sum(ep.numel() for ep in episodes) / len(episodes),
     }
+    if held:
+        metrics["hold_rate"] = sum(held) / len(held)
     if _keys.OPTION in episodes[0].keys():
         lengths = torch.cat([option_run_lengths(ep) for ep in episodes])
         rates = [switch_rate(ep) for ep in episodes]
