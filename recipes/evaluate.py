@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--switch", default=",".join(EVAL_SWITCHES),
                         help=f"comma-separated rules among {', '.join(EVAL_SWITCHES)}")
     parser.add_argument("--seed", type=int, default=10_000, help="evaluation env seed")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="where to write the figures (default RUN_DIR/evaluate.json)")
     args = parser.parse_args(argv)
     rules = [r for r in args.switch.split(",") if r]
     bad = [r for r in rules if r not in EVAL_SWITCHES]
@@ -70,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{rule:>7}: success {m['success_rate']:.2f} (goal reached in {m['reach_rate']:.2f}"
               f"{hold}), return {m['return']:.2f}, option length {m['option_length']:.2f}, "
               f"switch rate {m['switch_rate']:.2f} ({args.episodes} episodes)")
-    out = args.run_dir / "evaluate.json"
+    out = args.out or args.run_dir / "evaluate.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "results": results}, indent=2))
     print(f"written: {out}")
     return 0

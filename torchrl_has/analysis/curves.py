@@ -591,6 +591,28 @@ def _panel_grid(plt, n_panels: int, rows: int = 1, width: float = 4.0, height: f
     return fig, axes
 
 
+def _legends(axes) -> None:
+    """One legend per panel when the labels are few and short; else a single one below
+    the figure (labels of every panel, once each), where long ``--label-by`` labels do not
+    squeeze the panels."""
+    axes = [ax for ax in axes if ax.has_data()]
+    entries = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            entries.setdefault(label, handle)
+    if not entries:
+        return
+    if len(entries) <= 4 and max(map(len, entries)) <= 30:
+        for ax in axes:
+            ax.legend(fontsize=8, loc="best")
+    else:
+        fig = axes[0].figure
+        width, height = fig.get_size_inches()
+        # about 0.065 in per character at 8 pt: the widest label fits
+        fig.set_size_inches(max(width, 0.065 * max(map(len, entries)) + 0.6), height + 0.17 * len(entries))
+        fig.legend(list(entries.values()), list(entries), fontsize=8, loc="outside lower center")
+
+
 def _steps_axis(ax) -> None:
     from matplotlib.ticker import EngFormatter, MaxNLocator
 
@@ -647,7 +669,7 @@ def plot_success_curves(
         _steps_axis(ax)
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
+    _legends(axes.flat)
     axes[0][0].set_ylabel("success rate")
     if title:
         fig.suptitle(title)
@@ -700,9 +722,8 @@ def plot_option_length(
             _steps_axis(ax)
             ax.set_ylim(bottom=0)
             ax.grid(alpha=0.3)
-            if ax.has_data():
-                ax.legend(fontsize=8, loc="best")
         axes[row][0].set_ylabel(f"option length ({what})")
+    _legends(axes.flat)
     if title:
         fig.suptitle(title)
     return save_figure(fig, plt, path, dpi=120)
