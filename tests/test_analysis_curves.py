@@ -233,6 +233,9 @@ def test_config_label_splits_the_parametric_ablation(tmp_path):
     assert [r.label for r in runs] == ["has+dim=2", "has+dim=6"]
     md = write_terminal_table(terminal_success_table(runs), tmp_path)["md"].read_text()
     assert "| HAS+dim=2 |" in md
+    # flat SAC has no option dimension to label it with
+    sac = RunLog(Path("."), "sac", "FetchPush", 0, [], {"algorithm": "sac", "scheduler": {"option_dim": 6}})
+    assert config_label(["scheduler.option_dim", "seed"])(sac) == "sac+seed=None"
 
 
 def _check_png(path: Path, min_size: tuple[int, int] = (300, 200)) -> None:

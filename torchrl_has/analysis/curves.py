@@ -254,6 +254,9 @@ def load_runs(
     return sorted(runs, key=lambda r: (r.label, r.task, r.seed))
 
 
+_HAS_ONLY = ("scheduler.", "low_level.", "discriminator.")
+
+
 def config_label(keys: Sequence[str], *, names: dict[str, str] | None = None) -> Callable[[RunLog], str]:
     """A ``label`` for :func:`load_runs`: the variant plus config values, e.g. ``has+dim=2``.
 
@@ -273,6 +276,8 @@ def config_label(keys: Sequence[str], *, names: dict[str, str] | None = None) ->
     def label(run: RunLog) -> str:
         parts = [run.variant]
         for key in keys:
+            if run.config.get("algorithm") == "sac" and key.startswith(_HAS_ONLY):
+                continue  # flat SAC has no options, skills or scheduler: no such setting
             value = run.config
             for part in key.split("."):
                 value = value.get(part) if isinstance(value, dict) else None
