@@ -18,6 +18,7 @@ or SIGTERM exits with 130 or 143 after writing its checkpoint; a bad setting exi
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -98,6 +99,8 @@ def run(cfg: DictConfig, run_dir: Path, *, extend_to: int | None = None) -> int:
             trainer = Trainer.resume(run_dir, total_frames=extend_to, on_batch=on_batch)
         except ConfigError as err:
             raise err.renamed(FIELD_KEYS) from None
+        # the one training-loop setting a resume may change (the budget is set above)
+        trainer.cfg = dataclasses.replace(trainer.cfg, checkpoint_interval=train_cfg.checkpoint_interval)
         print(f"resuming {run_dir} at env step {trainer.frames}")
     else:
         trainer = Trainer(train_cfg, run_dir, on_batch=on_batch)

@@ -75,12 +75,16 @@ def test_a_resumed_sac_run_stays_the_sac_run_it_was(stopped_run, tmp_path):
     subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
     frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]
     saved_config = (work / ".hydra" / "config.yaml").read_bytes()
-    result = _train([f"resume={work}", f"collector.total_frames={frames + 24}"], cwd=tmp_path)
+    # an extension, and a checkpoint interval longer than it: only the final checkpoint is
+    # written, so the one the resume loaded becomes the previous
+    result = _train([f"resume={work}", f"collector.total_frames={frames + 36}", "checkpoint.interval=1000"],
+                    cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((work / "summary.json").read_text())
     assert (summary["variant"], summary["task"], summary["seed"]) == ("sac", "PointMass", 1)
-    assert summary["frames"] == frames + 24
-    assert summary["session"]["from_frame"] == frames and summary["session"]["frames"] == 24
+    assert summary["frames"] == frames + 36
+    assert summary["session"]["from_frame"] == frames and summary["session"]["frames"] == 36
+    assert torch.load(work / PREVIOUS_CHECKPOINT, weights_only=True)["frames"] == frames
     assert summary["wall_clock_s"] > summary["session"]["wall_clock_s"]
     assert "sac on PointMass, seed 1" in result.stdout
     # the run's own logging: its CSV folder, no wandb; no new run directory; config kept
