@@ -15,12 +15,14 @@ resume: null                # a run directory: continue that run from its checkp
 
 env:
   task: FetchReach          # FetchReach | FetchPush | FetchPickAndPlace | FetchSlide | PointMass
-  num_envs: 1
+  num_envs: 1               # per collector worker
 
 collector:
   total_frames: 6000        # env steps of training; also T of the interruption incentive (Eq. 8)
   frames_per_batch: 50
   warmup_frames: 1000       # env steps collected before the first update
+  kind: single              # single (this process) | multi_sync | multi_async (worker processes)
+  workers: 1                # worker processes of multi_sync / multi_async, each with env.num_envs envs
 
 replay_buffer:
   size: 200000              # low-level capacity in env steps (the high level keeps size // k);

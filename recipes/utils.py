@@ -23,6 +23,8 @@ KEYS = {
     "collector.total_frames": "total_frames",
     "collector.frames_per_batch": "frames_per_batch",
     "env.num_envs": "num_envs",
+    "collector.kind": "collector_kind",
+    "collector.workers": "collector_workers",
     "collector.warmup_frames": "warmup_frames",
     "optim.low_updates_per_frame": "low_updates_per_frame",
     "optim.high_updates_per_frame": "high_updates_per_frame",

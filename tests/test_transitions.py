@@ -102,6 +102,67 @@ def test_batch_boundaries_do_not_change_the_transitions(rollout, sizes):
             assert torch.equal(a[key], b[key]), key
 
 
+def _interleaved(td, seed):
+    """Each env row as its own worker's stream, cut into random pieces and delivered in a
+    random order that keeps every worker's pieces in time order (MultiAsyncCollector's
+    shape), sometimes two workers in one batch (MultiSyncCollector's)."""
+    gen = torch.Generator().manual_seed(seed)
+    td = td.clone()
+    td["worker"] = torch.arange(td.shape[0]).view(-1, 1, 1).expand(*td.shape, 1).clone()
+    cuts = {}
+    for w in range(td.shape[0]):
+        sizes, left = [], td.shape[1]
+        while left:
+            sizes.append(min(left, int(torch.randint(1, 9, (1,), generator=gen))))
+            left -= sizes[-1]
+        starts = torch.tensor([0, *sizes]).cumsum(0).tolist()
+        cuts[w] = [(a, b) for a, b in zip(starts[:-1], starts[1:])]
+    batches = []
+    while any(cuts.values()):
+        ready = [w for w in cuts if cuts[w]]
+        w = ready[int(torch.randint(len(ready), (1,), generator=gen))]
+        a, b = cuts[w].pop(0)
+        others = [v for v in ready if v != w and cuts[v] and cuts[v][0] == (a, b)]
+        if others and torch.rand((), generator=gen) < 0.5:  # a synchronous pair
+            cuts[others[0]].pop(0)
+            batches.append(td[[w, others[0]], a:b])
+        else:
+            batches.append(td[w, a:b])
+    return batches
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_interleaved_workers_give_the_transitions_of_one_stream(rollout, seed):
+    low_ref, high_ref = _build(rollout, [rollout.shape[1]])
+    builder, lows, highs = TransitionBuilder(K), [], []
+    batches = _interleaved(rollout, seed)
+    for i, batch in enumerate(batches):
+        if i == len(batches) // 2:  # a checkpoint in the middle keeps every worker's steps
+            state = builder.state_dict()
+            assert set(state.get("workers", {})) | {0} == {0, 1, 2}
+            builder = TransitionBuilder(K)
+            builder.load_state_dict(state)
+        low, high = builder(batch)
+        lows.append(low)
+        highs.append(high)
+    low, high = _sorted(torch.cat(lows)), _sorted(torch.cat(highs))
+    low_ref, high_ref = _sorted(low_ref), _sorted(high_ref)
+    assert low.shape == low_ref.shape and high.shape == high_ref.shape
+    for a, b in ((low, low_ref), (high, high_ref)):
+        for key in b.keys(True, True):
+            assert torch.equal(a[key], b[key]), key
+
+
+def test_interleaved_workers_without_their_tag_lose_steps(rollout):
+    """The control: the same deliveries without "worker" cannot be told apart."""
+    low_ref, _ = _build(rollout, [rollout.shape[1]])
+    builder, n = TransitionBuilder(K), 0
+    for batch in _interleaved(rollout, 0):
+        low, _ = builder(batch.exclude("worker"))
+        n += low.shape[0]
+    assert n != low_ref.shape[0]
+
+
 def test_broken_continuity_drops_the_kept_steps(rollout):
     td = rollout.clone()
     td["collector", "traj_ids"] = torch.zeros(td.shape, dtype=torch.long)

@@ -41,6 +41,7 @@ SEGMENT_LENGTH = "segment_length"  # high level: env steps in the decision segme
 # steps, [k, goal_dim], padded past segment_length with the last one
 SEGMENT_ACHIEVED_GOAL = "segment_achieved_goal"
 TRAJ_IDS = ("collector", "traj_ids")  # the collector's trajectory id of each step
+WORKER = "worker"  # the collector worker whose env made the step (multi-process collection)
 
 
 def rename(tensor_keys, owner: str, **kwargs) -> None:

@@ -20,6 +20,7 @@ so that on the CPU a resumed run produces the same metrics as an uninterrupted o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import random
@@ -32,7 +33,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.her import HindsightStrategy
 from torchrl.envs import FrameSkipTransform
@@ -40,6 +40,7 @@ from torchrl.envs import FrameSkipTransform
 from torchrl_has import _keys
 from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
 from torchrl_has.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
+from torchrl_has.collectors import COLLECTOR_KINDS, as_rows, make_collector
 from torchrl_has.data import GoalRelabelBuffer, KeySelectingStorage, her_ratio, option_run_lengths, switch_rate
 from torchrl_has.envs import GoalReward, PointMassEnv, make_env
 from torchrl_has.evaluation import evaluate
@@ -112,7 +113,12 @@ class TrainConfig:
         action_repeat: each flat-SAC action is repeated this many env steps (SACR).
         total_frames: env steps of training (the same budget for every algorithm).
         frames_per_batch: env steps per collector batch (all envs together).
-        num_envs: envs stepped together by the collector.
+        num_envs: envs stepped together by the collector (per worker).
+        collector_kind: ``"single"`` (TorchRL's ``Collector``, in this process),
+            ``"multi_sync"`` or ``"multi_async"`` (``MultiSyncCollector`` /
+            ``MultiAsyncCollector``, ``collector_workers`` processes; see
+            :mod:`torchrl_has.collectors`).
+        collector_workers: worker processes of the multi-process kinds (1 for ``single``).
         warmup_frames: env steps collected before the first update.
         low_updates_per_frame: updates of the low level (flat SAC: of SAC) per env step.
         high_updates_per_frame, discriminator_updates_per_frame: the other HAS learners'.
@@ -136,6 +142,8 @@ class TrainConfig:
     total_frames: int = 6_000
     frames_per_batch: int = 50
     num_envs: int = 1
+    collector_kind: str = "single"
+    collector_workers: int = 1
     warmup_frames: int = 1_000
     low_updates_per_frame: float = 0.5
     high_updates_per_frame: float = 0.25
@@ -162,8 +170,13 @@ class TrainConfig:
         check_range("seed", self.seed, 0, 2**32 - 1 - EVAL_SEED_OFFSET)
         for name in ("total_frames", "frames_per_batch", "num_envs", "batch_size",
                      "buffer_size", "eval_interval", "eval_episodes", "eval_envs",
-                     "action_repeat"):
+                     "action_repeat", "collector_workers"):
             check_positive_int(name, getattr(self, name))
+        check_choice("collector_kind", self.collector_kind, COLLECTOR_KINDS)
+        if self.collector_kind == "single" and self.collector_workers != 1:
+            raise ConfigError("collector_workers", self.collector_workers,
+                              "1 with collector_kind='single' (multi_sync or multi_async run "
+                              "worker processes)", related=("collector_kind",))
         check_positive_int("warmup_frames", self.warmup_frames, minimum=0)
         check_positive_int("checkpoint_interval", self.checkpoint_interval, minimum=0)
         if self.action_repeat > 1 and self.algorithm != "sac":
@@ -175,6 +188,13 @@ class TrainConfig:
                               f"a divisor of frames_per_batch / action_repeat "
                               f"({self.collector_frames_per_batch}): a multiple of num_envs is "
                               "collected per batch", related=("frames_per_batch", "action_repeat"))
+        if (self.collector_kind == "multi_sync"
+                and self.collector_frames_per_batch % (self.collector_workers * self.num_envs)):
+            raise ConfigError("collector_workers", self.collector_workers,
+                              f"a number that, times num_envs, divides frames_per_batch / "
+                              f"action_repeat ({self.collector_frames_per_batch}): multi_sync "
+                              "collects an equal share from every worker's envs",
+                              related=("num_envs", "frames_per_batch", "collector_kind"))
         if self.warmup_frames >= self.total_frames:
             raise ConfigError("warmup_frames", self.warmup_frames,
                               f"< total_frames ({self.total_frames}) for any update to run",
@@ -367,9 +387,15 @@ class Trainer:
         self.eval_env = make_train_env(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval_envs)
         self.max_eval_steps = episode_limit(self.env, cfg.action_repeat)
         self.agent = make_agent(self.env, cfg)
-        self.collector = Collector(
-            self.env, self.agent.policy,
-            frames_per_batch=cfg.collector_frames_per_batch, total_frames=-1,
+        # one env per worker for the multi-process kinds (self.env then only gives the specs)
+        self.collector = make_collector(
+            cfg.collector_kind,
+            functools.partial(make_train_env, cfg, num_envs=cfg.num_envs),
+            self.agent.policy,
+            frames_per_batch=cfg.collector_frames_per_batch,
+            seed=cfg.seed,
+            workers=cfg.collector_workers,
+            env=self.env if cfg.collector_kind == "single" else None,
         )
         read_keys = self.agent.sample_keys()
         self.buffers = {
@@ -400,7 +426,7 @@ class Trainer:
             collector_iter = iter(self.collector)
             while self.frames < cfg.total_frames:
                 t0 = time.perf_counter()
-                batch = next(collector_iter)
+                batch = as_rows(next(collector_iter))
                 t1 = time.perf_counter()
                 metrics = self._process(batch)
                 t2 = time.perf_counter()
@@ -412,6 +438,9 @@ class Trainer:
                         f"{err} at env step {self.frames} (iteration {self.iteration}); stopping. "
                         f"The last good checkpoint is kept: {kept}"
                     ) from err
+                if self.multi_process:
+                    # workers act with the updated networks and norms, and the new step count
+                    self.collector.update_policy_weights_()
                 t3 = time.perf_counter()
                 self.iteration += 1
                 metrics["time/collect"] = t1 - t0
@@ -442,7 +471,14 @@ class Trainer:
 
     def close(self) -> None:
         self.collector.shutdown()
+        if self.multi_process:
+            self.env.close()
         self.eval_env.close()
+
+    @property
+    def multi_process(self) -> bool:
+        """Whether the envs step in worker processes (``multi_sync``, ``multi_async``)."""
+        return self.cfg.collector_kind != "single"
 
     @property
     def wall_clock_s(self) -> float:
@@ -548,9 +584,10 @@ class Trainer:
             "optimizers": self.agent.optimizer_state_dict(),
             "builder": self.agent.builder_state(),
             "buffers": {name: rb.state_dict() for name, rb in self.buffers.items()},
-            "collector": self.collector.state_dict(),
-            "carrier": self.collector._carrier.clone(),
-            "env": _env_state(self.env),
+            # the workers' envs are not saved: their episodes restart on a resume
+            "collector": {} if self.multi_process else self.collector.state_dict(),
+            "carrier": None if self.multi_process else self.collector._carrier.clone(),
+            "env": None if self.multi_process else _env_state(self.env),
             "eval_env": _env_state(self.eval_env),
             "frames": self.frames,
             "iteration": self.iteration,
@@ -566,10 +603,13 @@ class Trainer:
             raise ValueError(f"checkpoint version {state.get('version')} != {CHECKPOINT_VERSION}")
         self.agent.load_state_dict(state["agent"])
         self.agent.load_optimizer_state_dict(state["optimizers"])
-        self.agent.load_builder_state(state["builder"])
         for name, rb in self.buffers.items():
             rb.load_state_dict(state["buffers"][name])
-        self.collector.load_state_dict(state["collector"], strict=False)
+        if not self.multi_process:
+            self.agent.load_builder_state(state["builder"])
+            self.collector.load_state_dict(state["collector"], strict=False)
+        # else: new worker processes number their trajectories from 0 again, so a kept step
+        # could look continued by an unrelated episode; the builder starts empty instead
         if state["env"] is not None:
             # The env's internal state is restorable (the toy): continue the saved
             # trajectories instead of the fresh ones the collector starts on load.

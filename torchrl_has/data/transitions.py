@@ -15,7 +15,10 @@ A collector yields env steps; HAS learns from two streams (``HAS-SPEC.md``, Lear
 Both need data past a batch's end: whether step t+1 switches, and a segment may start in
 one batch and end in the next. :class:`TransitionBuilder` keeps the last k steps of each
 env between calls, so every env step yields exactly one low-level transition and every
-segment one high-level transition, whatever the batch boundaries.
+segment one high-level transition, whatever the batch boundaries. Batches of several
+collector workers may interleave (``MultiAsyncCollector`` yields one worker's batch at a
+time): where the batch carries ``"worker"`` (:func:`~torchrl_has.collectors.tag_worker`),
+the steps are kept per worker.
 """
 
 from __future__ import annotations
@@ -45,10 +48,14 @@ class TransitionBuilder:
             ``segment_length`` with the last) to the high-level transitions, for
             :class:`~torchrl_has.data.GoalRelabelBuffer`.
 
-    Batches must be consecutive per env (what a ``Collector`` or ``MultiSyncCollector``
-    yields): shape ``[T]`` or ``[B, T]`` with time last. Where the collector writes
-    ``("collector", "traj_ids")`` the builder checks that the kept steps continue into the
-    new batch, and drops them for an env where they do not. Use one builder per stream.
+    Batches must be consecutive per env and worker: shape ``[T]`` or ``[B, T]`` with time
+    last. Rows that carry ``"worker"`` (a constant per env, see
+    :func:`~torchrl_has.collectors.tag_worker`) are grouped by it, and each worker's rows
+    continue that worker's kept steps, so batches of different workers may come in any
+    order (``MultiAsyncCollector``); without it the batch is one stream (``Collector``,
+    ``MultiSyncCollector``). Where the collector writes ``("collector", "traj_ids")`` the
+    builder checks that the kept steps continue into the new batch, and drops them for an
+    env where they do not. Use one builder per data stream.
 
     Example:
         >>> builder = TransitionBuilder(k=3)
@@ -63,20 +70,27 @@ class TransitionBuilder:
         self.k = check_positive_int("k", k)
         self.exclude_keys = tuple(exclude_keys)
         self.segment_goals = bool(segment_goals)
-        self._tail: TensorDictBase | None = None
-        self._tail_valid: torch.Tensor | None = None
+        # worker -> (the last steps of its rows [B, <= k], whether they are usable)
+        self._tails: dict[int, tuple[TensorDictBase, torch.Tensor]] = {}
 
     def reset(self) -> None:
         """Forgets the kept steps (e.g. after the envs were reset by hand)."""
-        self._tail = None
-        self._tail_valid = None
+        self._tails = {}
 
     def state_dict(self) -> dict:
-        return {"tail": self._tail, "tail_valid": self._tail_valid}
+        # worker 0 (the only one without "worker" keys) in the layout of earlier checkpoints
+        tail, valid = self._tails.get(0, (None, None))
+        state: dict = {"tail": tail, "tail_valid": valid}
+        others = {w: {"tail": t, "tail_valid": v} for w, (t, v) in self._tails.items() if w != 0}
+        if others:
+            state["workers"] = others
+        return state
 
     def load_state_dict(self, state: dict) -> None:
-        self._tail = state["tail"]
-        self._tail_valid = state["tail_valid"]
+        self._tails = {}
+        for worker, part in {0: state, **state.get("workers", {})}.items():
+            if part["tail"] is not None:
+                self._tails[int(worker)] = (part["tail"], part["tail_valid"])
 
     def __call__(self, batch: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
         if batch.ndim == 1:
@@ -91,11 +105,22 @@ class TransitionBuilder:
                     "intra-option policy)"
                 )
         batch = batch.exclude(*self.exclude_keys)
+        if _keys.WORKER not in batch.keys():
+            return self._stream(0, batch)
+        workers = batch.get(_keys.WORKER)[:, 0].reshape(-1)
+        parts = [self._stream(int(w), batch[workers == w]) for w in workers.unique().tolist()]
+        if len(parts) == 1:
+            return parts[0]
+        return tuple(torch.cat([part[i] for part in parts]) for i in range(2))
+
+    def _stream(self, worker: int, batch: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
+        """The transitions of one worker's rows, continuing that worker's kept steps."""
         n_env = batch.shape[0]
-        if self._tail is not None and self._tail.shape[0] == n_env:
-            tail_len = self._tail.shape[1]
-            valid_tail = self._tail_valid & self._continues(self._tail, batch)
-            stream = torch.cat([self._tail, batch], 1)
+        tail, tail_valid = self._tails.get(worker, (None, None))
+        if tail is not None and tail.shape[0] == n_env:
+            tail_len = tail.shape[1]
+            valid_tail = tail_valid & self._continues(tail, batch)
+            stream = torch.cat([tail, batch], 1)
         else:
             tail_len = 0
             valid_tail = torch.zeros(n_env, dtype=torch.bool)
@@ -108,8 +133,7 @@ class TransitionBuilder:
         high = self._high_level(stream, valid, start=tail_len)
 
         keep = min(self.k, length)
-        self._tail = stream[:, length - keep :].clone()
-        self._tail_valid = torch.ones(n_env, dtype=torch.bool)
+        self._tails[worker] = (stream[:, length - keep :].clone(), torch.ones(n_env, dtype=torch.bool))
         return low, high
 
     @staticmethod

@@ -1,0 +1,134 @@
+"""Collection across worker processes: TorchRL's multi-process collectors under HAS."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import pytest
+import torch
+from tensordict.nn import TensorDictSequential
+
+from torchrl_has import _keys
+from torchrl_has.collectors import as_rows, make_collector, tag_worker, worker_seeds
+from torchrl_has.agent import HASConfig
+from torchrl_has.envs import make_env
+from torchrl_has.settings import ConfigError
+from torchrl_has.train import Trainer, TrainConfig, make_agent, make_has_env
+
+AGENT = HASConfig(option_dim=2, k=3, hidden=(16,), total_steps=1000)
+TINY = TrainConfig(
+    task="PointMass", total_frames=120, frames_per_batch=20, warmup_frames=40, batch_size=8,
+    buffer_size=1000, eval_interval=100, eval_episodes=1, checkpoint_interval=0,
+    agent=dataclasses.replace(AGENT),
+)
+
+
+def test_worker_seeds_are_fixed_and_apart_across_runs():
+    assert worker_seeds(0, 3) == worker_seeds(0, 3)
+    seeds = worker_seeds(0, 3) + worker_seeds(1, 3)
+    assert len(set(seeds)) == 6
+    assert all(0 <= s < 2**32 for s in seeds)
+
+
+def test_tag_worker_marks_every_step():
+    env = tag_worker(make_env("PointMass", num_envs=2, seed=0), 5)
+    td = env.rollout(30, break_when_any_done=False)
+    assert td["next", "done"].any()  # across an episode end too
+    assert (td[_keys.WORKER] == 5).all()
+
+
+def test_bad_collector_settings_are_refused_by_name():
+    with pytest.raises(ConfigError, match="collector_kind must be one of"):
+        dataclasses.replace(TINY, collector_kind="ray_cluster").validate()
+    with pytest.raises(ConfigError, match="collector_workers must be 1 with collector_kind='single'"):
+        dataclasses.replace(TINY, collector_workers=2).validate()
+    with pytest.raises(ConfigError, match="collector_workers must be a number that, times num_envs, divides"):
+        dataclasses.replace(TINY, collector_kind="multi_sync", collector_workers=3).validate()
+
+
+def _policy_outputs(agent, batch):
+    """The acting policy's deterministic outputs, recomputed here on a batch's inputs:
+    the standardised observation, the intra-option policy's loc and the decision's beta
+    (from the batch's own o+, which the worker drew)."""
+    td = batch.select(*[k for k in batch.keys() if k != "next"]).clone()
+    seq = TensorDictSequential(*agent._norms())
+    seq(td)
+    agent.termination(td)
+    # the batch's activated option, so the intra-option policy sees what the worker's did
+    td.set(_keys.OPTION, batch.get(_keys.OPTION))
+    agent.intra_policy(td)
+    return td.get(_keys.OBSERVATION_NORM), td.get("loc"), td.get(_keys.BETA)
+
+
+@pytest.mark.parametrize("sync", [True, False], ids=["synced", "control-not-synced"])
+def test_workers_act_with_the_weights_norms_and_step_sent_to_them(sync):
+    env = make_has_env("PointMass", AGENT, seed=0, num_envs=1)
+    agent = make_agent(env, AGENT)
+    collector = make_collector(
+        "multi_sync", functools.partial(make_has_env, "PointMass", AGENT, num_envs=1),
+        agent.policy, frames_per_batch=40, seed=0, workers=2,
+    )
+    try:
+        batches = iter(collector)
+        first = as_rows(next(batches))
+        assert first.shape == (2, 20)
+        assert sorted(first[_keys.WORKER][:, 0, 0].tolist()) == [0, 1]
+        # change everything the workers must see: norms, the incentive's step, weights
+        agent.observe(first)
+        agent.set_training_step(123)  # the incentive's schedule: another shift of beta
+        with torch.no_grad():
+            for p in agent.policy.parameters():
+                p.add_(0.05 * torch.randn_like(p))
+        if sync:
+            collector.update_policy_weights_()
+        second = as_rows(next(batches))
+        norm, loc, beta = _policy_outputs(agent, second)
+        decided = second[_keys.IS_DECISION].squeeze(-1) & ~second[_keys.IS_INIT].squeeze(-1)
+        assert decided.any()
+        same = (
+            torch.allclose(norm, second[_keys.OBSERVATION_NORM], atol=1e-6),
+            torch.allclose(loc, second["loc"], atol=1e-5),
+            torch.allclose(beta[decided], second[_keys.BETA][decided], atol=1e-5),
+        )
+        assert all(same) if sync else not any(same), same
+    finally:
+        collector.shutdown()
+        env.close()
+
+
+@pytest.mark.parametrize("kind", ["multi_sync", "multi_async"])
+def test_training_with_worker_processes(kind):
+    cfg = dataclasses.replace(TINY, collector_kind=kind, collector_workers=2)
+    trainer = Trainer(cfg)
+    try:
+        result = trainer.run()
+    finally:
+        trainer.close()
+    assert result["final"]["frames"] == 120
+    assert trainer.n_updates["low"] > 0 and trainer.n_updates["high"] > 0
+    # every env step gives one low-level transition, except the last kept per worker
+    assert 120 - 2 <= len(trainer.buffers["low"]) <= 120
+    assert len(trainer.buffers["high"]) > 0
+
+
+@pytest.mark.parametrize("kind", ["multi_sync", "multi_async"])
+def test_a_worker_run_resumes_from_its_checkpoint(kind, tmp_path):
+    cfg = dataclasses.replace(TINY, collector_kind=kind, collector_workers=2, total_frames=60)
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        trainer.run()
+        stored = len(trainer.buffers["low"])
+        updates = dict(trainer.n_updates)
+    finally:
+        trainer.close()
+    resumed = Trainer.resume(tmp_path, total_frames=120)
+    try:
+        assert resumed.frames == 60 and len(resumed.buffers["low"]) == stored
+        assert resumed.n_updates == updates
+        result = resumed.run()
+    finally:
+        resumed.close()
+    assert result["final"]["frames"] == 120
+    # the restarted episodes cost at most the steps each worker kept
+    assert 120 - 2 * 2 <= len(resumed.buffers["low"]) <= 120
