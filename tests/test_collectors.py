@@ -132,3 +132,17 @@ def test_a_worker_run_resumes_from_its_checkpoint(kind, tmp_path):
     assert result["final"]["frames"] == 120
     # the restarted episodes cost at most the steps each worker kept
     assert 120 - 2 * 2 <= len(resumed.buffers["low"]) <= 120
+
+
+def test_a_seeded_multi_sync_run_collects_the_same_data_twice():
+    cfg = dataclasses.replace(TINY, collector_kind="multi_sync", collector_workers=2, total_frames=60)
+    actions = []
+    for _ in range(2):
+        trainer = Trainer(cfg)
+        try:
+            trainer.run()
+            actions.append(trainer.buffers["low"][:].get("action").clone())
+        finally:
+            trainer.close()
+    assert actions[0].shape[0] >= 58
+    assert torch.equal(actions[0], actions[1])

@@ -66,12 +66,15 @@ def tag_worker(env: EnvBase, index: int) -> EnvBase:
 
 
 class _WorkerEnv:
-    """A picklable env factory for worker ``index`` (spawned processes rebuild it)."""
+    """A picklable env factory for worker ``index``, called in the worker process."""
 
     def __init__(self, make_env: Callable[..., EnvBase], seed: int, index: int) -> None:
         self.make_env, self.seed, self.index = make_env, seed, index
 
     def __call__(self) -> EnvBase:
+        # the worker's own torch generator draws the policy's samples there: seed it too,
+        # or a spawned worker starts from a random state and seeded runs differ
+        torch.manual_seed(self.seed)
         return tag_worker(self.make_env(seed=self.seed), self.index)
 
 
