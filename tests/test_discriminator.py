@@ -343,3 +343,45 @@ def test_set_keys_renames():
     torch.testing.assert_close(disc.log_prob(both), expected)
     with pytest.raises(ValueError, match="not a key"):
         disc.set_keys(nonsense="x")
+
+
+def _difference_td(state, next_state, option):
+    return TensorDict({"state": state, "option": option, "next": {"state": next_state}},
+                      [state.shape[0]])
+
+
+def test_homogeneous_discriminator_reads_no_motion_as_the_option_zero():
+    torch.manual_seed(0)
+    disc = OptionDiscriminator(4, 3, input_form="state_difference", homogeneous=True, hidden=(16, 16))
+    assert not any("bias" in name for name, _ in disc.net.named_parameters())
+    disc.update_norm(_difference_td(torch.randn(64, 4), torch.randn(64, 4) + 3.0, torch.zeros(64, 3)))
+    assert disc.input_norm.mean.abs().max() > 1.0  # the statistics have a mean it must not subtract
+    state = torch.randn(5, 4)
+    still = disc.net(disc.input_norm(disc.features(_difference_td(state, state, torch.zeros(5, 3)))))
+    assert torch.equal(still, torch.zeros(5, 3))
+    # log q(o | no motion) is the Gaussian at mean tanh(0) = 0: largest at o = 0
+    sigma = disc.log_std.exp()
+    for option in (torch.zeros(5, 3), torch.full((5, 3), 0.3)):
+        logp = disc.log_prob(_difference_td(state, state, option))
+        expected = (-0.5 * (option / sigma).pow(2) - sigma.log() - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
+        assert torch.allclose(logp, expected, atol=1e-6)
+
+
+def test_homogeneous_discriminator_mean_scales_with_the_motion():
+    torch.manual_seed(1)
+    disc = OptionDiscriminator(4, 3, input_form="state_difference", homogeneous=True, hidden=(16,))
+    disc.update_norm(_difference_td(torch.zeros(64, 4), 0.1 * torch.randn(64, 4), torch.zeros(64, 3)))
+    d = 0.05 * torch.randn(6, 4)  # small enough that the x5 clip never acts below
+    pre = lambda motion: disc.net(disc.input_norm(motion))
+    for c in (0.0, 0.5, 2.0):
+        assert torch.allclose(pre(c * d), c * pre(d), atol=1e-6)
+    # the default network has biases: its mean at no motion is not 0
+    plain = OptionDiscriminator(4, 3, input_form="state_difference", hidden=(16,))
+    assert plain.net(plain.input_norm(torch.zeros(1, 4))).abs().max() > 0
+
+
+@pytest.mark.parametrize("kwargs", [dict(input_form="state"), dict(input_form="state_action", action_dim=2),
+                                    dict(input_form="state_difference", discrete=True)])
+def test_homogeneous_needs_the_state_difference_of_continuous_options(kwargs):
+    with pytest.raises(ValueError, match="homogeneous=True needs input_form='state_difference'"):
+        OptionDiscriminator(4, 3, homogeneous=True, **kwargs)

@@ -77,6 +77,9 @@ class HASConfig:
         xi: HAS-CO's termination margin.
         discriminator_input: ``"state"``, ``"state_action"`` or ``"state_difference"``.
         discriminator_learn_std: learn the discriminator's diagonal std.
+        discriminator_homogeneous: the discriminator's mean is a bias-free network of the
+            scaled state difference, so the option 0 is recognised from no motion and its
+            skill stays still (``discriminator_input="state_difference"`` only).
         low_level_input: what the intra-option policy and its critic see besides the
             option: ``"observation"`` (state and goal) or ``"state"`` (the goal-free
             state, as the discriminator; the low level's reward ignores the goal).
@@ -108,6 +111,7 @@ class HASConfig:
     xi: float = 0.01
     discriminator_input: str = "state_difference"
     discriminator_learn_std: bool = True
+    discriminator_homogeneous: bool = False
     low_level_input: str = "state"
     low_level_alpha: float | None = None
     low_level_action_scale: float = 0.5
@@ -140,6 +144,12 @@ class HASConfig:
         check_choice("eval_switch", self.eval_switch, EVAL_SWITCHES)
         check_choice("low_level_input", self.low_level_input, LOW_LEVEL_INPUTS)
         check_choice("discriminator_input", self.discriminator_input, INPUT_FORMS)
+        if self.discriminator_homogeneous and (self.discriminator_input != "state_difference"
+                                               or self.discrete):
+            raise ConfigError("discriminator_homogeneous", True,
+                              "false unless discriminator_input='state_difference' with "
+                              "continuous options (it makes the option 0 mean s' - s = 0)",
+                              related=("discriminator_input", "discrete"))
         if self.low_level_alpha is not None:
             check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
         check_range("low_level_action_scale", self.low_level_action_scale, 0, 1, low_open=True)
@@ -283,6 +293,7 @@ class HASAgent(OptimizersMixin, nn.Module):
             discrete=config.discrete,
             hidden=hidden,
             learn_std=config.discriminator_learn_std,
+            homogeneous=config.discriminator_homogeneous,
         )
         self.intrinsic_reward = IntrinsicReward(self.discriminator)
         self.discriminator_loss = DiscriminatorLoss(self.discriminator)

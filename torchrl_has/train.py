@@ -684,6 +684,7 @@ _LEGACY_AGENT_FIELDS = {
     "low_level_input": "observation",
     "low_level_alpha": None,
     "low_level_action_scale": 1.0,
+    "discriminator_homogeneous": False,
 }
 
 

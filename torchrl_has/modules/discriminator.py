@@ -8,6 +8,12 @@ HAS-CO). Its input is one of three forms (``HAS-SPEC.md``):
 - ``"state_action"``: (s_{t+1}, a_t), HIDIO's default;
 - ``"state_difference"``: s_{t+1} - s_t, for observations without velocities.
 
+With ``homogeneous=True`` (``"state_difference"`` only) the mean network has no biases and
+its input is scaled, not centred: its pre-tanh mean m satisfies m(c d) = c m(d) for c >= 0
+and m(0) = 0. The option 0 is then recognised from no motion, and the skill that earns
+its reward is to stay still; larger options mean proportionally faster motion along the
+same direction, as an action does for flat SAC.
+
 The input is standardised with running statistics (clipped to +-5): Fetch's state
 dimensions move by 0.001-0.07 under random actions, and unstandardised the discriminator
 stays at the likelihood of an uninformed Gaussian.
@@ -49,6 +55,8 @@ class OptionDiscriminator(TensorDictModuleBase):
         learn_std: learn a state-independent diagonal std (else fixed at ``std``).
         std: the fixed std, or the initial one when learned.
         min_std: floor of a learned std (keeps the log-likelihood bounded).
+        homogeneous: a bias-free mean network on the scaled (uncentred) state difference,
+            so that the option 0 means no motion (``input_form="state_difference"`` only).
 
     Example:
         >>> import torch
@@ -79,6 +87,7 @@ class OptionDiscriminator(TensorDictModuleBase):
         learn_std: bool = True,
         std: float = 0.5,
         min_std: float = 0.05,
+        homogeneous: bool = False,
     ) -> None:
         super().__init__()
         check_positive_int("state_dim", state_dim)
@@ -89,14 +98,20 @@ class OptionDiscriminator(TensorDictModuleBase):
             if action_dim is None:
                 raise ValueError("input_form='state_action' needs action_dim")
             check_positive_int("action_dim", action_dim)
+        if homogeneous and (input_form != "state_difference" or discrete):
+            raise ValueError(
+                "homogeneous=True needs input_form='state_difference' and continuous options "
+                "(it makes the option 0 mean no motion, s' - s = 0)"
+            )
         if not 0 < min_std <= std:
             raise ValueError(f"need 0 < min_std <= std, got min_std={min_std}, std={std}")
         self.input_form = input_form
         self.option_dim = option_dim
         self.discrete = discrete
         in_dim = state_dim + (action_dim if input_form == "state_action" else 0)
-        self.input_norm = RunningNorm(in_dim)
-        self.net = mlp(in_dim, option_dim, hidden)
+        self.homogeneous = bool(homogeneous)
+        self.input_norm = RunningNorm(in_dim, center=not homogeneous)
+        self.net = mlp(in_dim, option_dim, hidden, bias=not homogeneous)
         self.min_log_std = math.log(min_std)
         log_std = torch.full((option_dim,), math.log(std))
         if learn_std:

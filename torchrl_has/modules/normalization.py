@@ -29,6 +29,7 @@ class RunningNorm(nn.Module):
         dim: size of the last dimension of the normalised tensors.
         clip: standardised values are clipped to ``[-clip, clip]``.
         eps: floor on the standard deviation.
+        center: subtract the running mean (``False``: only divide by the std, so 0 stays 0).
 
     Example:
         >>> norm = RunningNorm(3)
@@ -37,7 +38,7 @@ class RunningNorm(nn.Module):
         tensor(True)
     """
 
-    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-2) -> None:
+    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-2, *, center: bool = True) -> None:
         super().__init__()
         if dim < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")
@@ -45,6 +46,7 @@ class RunningNorm(nn.Module):
             raise ValueError(f"clip must be > 0, got {clip}")
         self.clip = clip
         self.eps = eps
+        self.center = bool(center)
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
@@ -71,7 +73,8 @@ class RunningNorm(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         std = self.var.sqrt().clamp_min(self.eps)
-        return ((x - self.mean) / std).clamp(-self.clip, self.clip)
+        centred = x - self.mean if self.center else x
+        return (centred / std).clamp(-self.clip, self.clip)
 
 
 class ObservationNorm(TensorDictModuleBase):
