@@ -160,6 +160,21 @@ def test_goals_never_cross_an_episode_when_the_buffer_wraps(toy):
             assert _source_step(episode, row.get(_keys.DESIRED_GOAL)) >= int(row.get(_keys.STEP_COUNT))
 
 
+def test_a_full_buffer_samples_after_every_write(toy):
+    """TorchRL's episode cache compared the storage's cursor, a tensor once the storage has
+    wrapped: the first sample after a write to a full buffer raised. The cache must also
+    follow the new rows."""
+    chunks = toy["low"].split(37)
+    rb = _buffer(torch.cat(chunks[:3]), segment=False, capacity=70)
+    assert len(rb) == 70
+    for chunk in chunks[3:]:
+        rb.extend(chunk)
+        batch = rb.sample()
+        for row in batch:
+            episode = _episode(toy["steps"], row.get(_keys.TRAJ_IDS))
+            assert _source_step(episode, row.get(_keys.DESIRED_GOAL)) >= int(row.get(_keys.STEP_COUNT))
+
+
 def test_the_ratio_sets_the_share_of_relabelled_rows(toy):
     rb = _buffer(toy["low"], segment=False, ratio=0.25)
     _, info = rb.sample(return_info=True)

@@ -111,6 +111,7 @@ class GoalRelabelBuffer(HERReplayBuffer):
         self.observation_keys = tuple(observation_keys)
         self.traj_key = traj_key
         self._pending: TensorDictBase | None = None
+        self._writes = 0  # see _storage_cache_key
 
     # --- writing whole episodes -------------------------------------------------------------
     def extend(self, data: TensorDictBase, **kwargs):
@@ -118,6 +119,7 @@ class GoalRelabelBuffer(HERReplayBuffer):
         if data.ndim != 1:
             data = data.reshape(-1)
         if self.traj_key not in data.keys(True):
+            self._writes += 1
             return super().extend(data, **kwargs)
         if self._pending is not None and self._pending.numel():
             data = torch.cat([self._pending, data.select(*self._pending.keys(True, True))])
@@ -130,7 +132,16 @@ class GoalRelabelBuffer(HERReplayBuffer):
         rows = data[finished]
         # stable: keeps each episode's rows in time order
         order = torch.sort(rows.get(self.traj_key).reshape(-1), stable=True).indices
+        self._writes += 1
         return super().extend(rows[order], **kwargs)
+
+    def _storage_cache_key(self, storage) -> tuple:
+        # HERReplayBuffer (TorchRL 0.15) keys its episode cache on the storage's last
+        # cursor, which is a tensor once the storage has wrapped: comparing two of them
+        # raised "Boolean value of Tensor ... is ambiguous" at the first sample after a
+        # write to a full buffer. A count of this buffer's writes changes exactly when the
+        # stored rows do.
+        return (len(storage), self._writes)
 
     @property
     def pending(self) -> int:
@@ -239,7 +250,9 @@ class GoalRelabelBuffer(HERReplayBuffer):
         state_dict = dict(state_dict)
         self._pending = state_dict.pop("_pending", None)
         super().load_state_dict(state_dict)
+        self._writes += 1  # other rows: rebuild the episode cache
 
     def empty(self, empty_write_count: bool = True) -> None:
         super().empty(empty_write_count=empty_write_count)
         self._pending = None
+        self._writes += 1
