@@ -58,7 +58,13 @@ def resume_config(run_dir: Path, overrides: list[str]) -> tuple[DictConfig, int 
         raise ConfigError("resume", str(run_dir), "a run directory of recipes/train.py "
                           f"(it has no {saved.relative_to(run_dir)}; a run started from "
                           "Python resumes with Trainer.resume)")
-    cfg = OmegaConf.load(saved)
+    # Settings added since the run started are missing from its file: they take the
+    # recipe's defaults here, which only the checks and the loggers read (the run itself is
+    # rebuilt from its checkpoint's config, where such settings keep their old behaviour).
+    base = OmegaConf.load(Path(__file__).resolve().parent / "config.yaml")
+    for key in ("defaults", "hydra"):
+        base.pop(key, None)
+    cfg = OmegaConf.merge(base, OmegaConf.load(saved))
     extend_to = None
     for override in OverridesParser.create().parse_overrides(overrides):
         key = override.key_or_group

@@ -98,6 +98,25 @@ def test_a_resumed_sac_run_stays_the_sac_run_it_was(stopped_run, tmp_path):
     assert len(steps) == len(set(steps))
 
 
+def test_a_run_from_before_newer_settings_resumes(stopped_run, tmp_path):
+    """A run directory written before a setting existed lacks its key: the resume must
+    not read it as None (it stopped a 200k FetchPush run's resume)."""
+    import yaml
+
+    cwd, run_dir, _, _ = stopped_run
+    work = tmp_path / "X"
+    subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
+    config = work / ".hydra" / "config.yaml"
+    saved = yaml.safe_load(config.read_text())
+    for group, key in (("collector", "kind"), ("collector", "workers"), ("discriminator", "homogeneous")):
+        del saved[group][key]
+    config.write_text(yaml.safe_dump(saved))
+    frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]
+    result = _train([f"resume={work}", f"collector.total_frames={frames + 12}"], cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads((work / "summary.json").read_text())["frames"] == frames + 12
+
+
 def test_an_override_a_resume_may_not_change_is_refused_by_name(stopped_run):
     _, run_dir, _, _ = stopped_run
     before = _tree(run_dir)
