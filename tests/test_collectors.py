@@ -20,7 +20,7 @@ AGENT = HASConfig(option_dim=2, k=3, hidden=(16,), total_steps=1000)
 TINY = TrainConfig(
     task="PointMass", total_frames=120, frames_per_batch=20, warmup_frames=40, batch_size=8,
     buffer_size=1000, eval_interval=100, eval_episodes=1, checkpoint_interval=0,
-    agent=dataclasses.replace(AGENT),
+    agent=AGENT,
 )
 
 
