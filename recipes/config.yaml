@@ -61,6 +61,7 @@ low_level:
 
 discriminator:
   input: state_difference   # state_difference (s' - s) | state (s') | state_action (s', a)
+                            # | displacement (s' - s at the option's start: anchored skills)
   learn_std: true
   homogeneous: false        # true: a bias-free mean on the scaled s' - s, so the option 0 means no motion
 

@@ -185,7 +185,7 @@ def test_discrete_log_prob_random_network_matches_categorical():
 
 
 def test_input_forms_constant():
-    assert INPUT_FORMS == ("state", "state_action", "state_difference")
+    assert INPUT_FORMS == ("state", "state_action", "state_difference", "displacement")
 
 
 def test_state_form_reads_next_state_only():

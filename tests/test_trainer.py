@@ -127,6 +127,8 @@ def test_two_seeded_runs_give_identical_metrics():
     "has", "sac", "has_her", "sac_her",
     # goal-free skills and the scale-free switch: the gap scale's running mean resumes too
     "has low_level.input=state scheduler.beta_scale=q_gap",
+    # anchored skills: the env carries the option's origin through the checkpoint
+    "has discriminator.input=displacement",
 ])
 def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
     name, *extra = variant.split()

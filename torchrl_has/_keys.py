@@ -33,6 +33,12 @@ IS_DECISION = "is_decision"  # a scheduling decision happens at this step
 STEPS_SINCE_DECISION = "steps_since_decision"
 SEGMENT_REWARD = "segment_reward"  # env reward summed since the last decision
 OPTION_LENGTH = "option_length"  # length of the current uninterrupted option run
+# anchored skills: the state at which the option active before this step started (the
+# scheduler carries it, as it carries o-), and the state's displacement since the active
+# option started, s_t - s_start (0 on an option's first step)
+OPTION_ORIGIN = "option_origin"
+OPTION_DISPLACEMENT = "option_displacement"
+OPTION_DISPLACEMENT_NORM = "option_displacement_norm"  # the same, standardised
 
 INTRINSIC_REWARD = "intrinsic_reward"  # Eq. 3
 OPTION_END = "option_end"  # low level: no bootstrap past this step (option over)

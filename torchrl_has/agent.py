@@ -29,6 +29,7 @@ from torchrl_has.modules import (
     IntrinsicReward,
     ObservationNorm,
     OptionDiscriminator,
+    OptionDisplacement,
     TerminationNetwork,
     make_critic,
     make_discrete_critic,
@@ -75,7 +76,11 @@ class HASConfig:
         eval_switch: ``"sample"``: evaluation switches with probability beta;
             ``"greedy"``: iff beta > 0.5.
         xi: HAS-CO's termination margin.
-        discriminator_input: ``"state"``, ``"state_action"`` or ``"state_difference"``.
+        discriminator_input: ``"state"``, ``"state_action"``, ``"state_difference"`` or
+            ``"displacement"`` (s' - s at the option's start: anchored skills, whose kept
+            option holds the place it leads to; the intra-option policy and its critic
+            then also read the state's displacement since the option started, so that
+            their reward is Markov, and the scheduler carries the option's origin).
         discriminator_learn_std: learn the discriminator's diagonal std.
         discriminator_homogeneous: the discriminator's mean is a bias-free network of the
             scaled state difference, so the option 0 is recognised from no motion and its
@@ -270,14 +275,24 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
 
         low_spec = scaled_box(action_spec, config.low_level_action_scale)
+        # anchored skills: the low level also reads the standardised displacement since
+        # the option's start (its reward depends on it)
+        self.displacement = OptionDisplacement() if self.anchored else None
+        self.displacement_norm = (
+            ObservationNorm(state_dim, in_key=_keys.OPTION_DISPLACEMENT, out_key=_keys.OPTION_DISPLACEMENT_NORM)
+            if self.anchored else None
+        )
+        low_extra = [_keys.OPTION_DISPLACEMENT_NORM] if self.anchored else []
+        low_extra_dim = state_dim if self.anchored else 0
         self.intra_policy = make_intra_option_policy(
-            low_obs_dim, n, low_spec, hidden=hidden, obs_key=low_obs_key
+            low_obs_dim, n, low_spec, hidden=hidden, obs_key=low_obs_key,
+            extra_keys=low_extra, extra_dim=low_extra_dim,
         )
         self.low_loss = LowLevelSACLoss(
             self.intra_policy,
             make_critic(
                 low_obs_dim, action_dim, hidden=hidden, obs_key=low_obs_key,
-                extra_keys=[_keys.OPTION], extra_dim=n,
+                extra_keys=[_keys.OPTION, *low_extra], extra_dim=n + low_extra_dim,
             ),
             action_spec=low_spec,
             alpha_init=config.alpha_init if config.low_level_alpha is None else config.low_level_alpha,
@@ -303,7 +318,8 @@ class HASAgent(OptimizersMixin, nn.Module):
         _ = self.high_loss.target_entropy, self.low_loss.target_entropy
         self.builder = TransitionBuilder(config.k, segment_goals=segment_goals)
         self.policy = TensorDictSequential(
-            *self._norms(), DecisionGate(self.option_policy), self.termination, self.intra_policy
+            *self._norms(), DecisionGate(self.option_policy), self.termination,
+            *self._displacement_modules(), self.intra_policy,
         )
         updater = ForeachSoftUpdate if fast_losses else SoftUpdate
         self.target_updaters = {
@@ -325,11 +341,22 @@ class HASAgent(OptimizersMixin, nn.Module):
             else self.high_loss
         )
 
+    @property
+    def anchored(self) -> bool:
+        """Anchored skills (``discriminator_input="displacement"``): the env must carry the
+        option's origin (``OptionScheduler(..., origin_key="state")``)."""
+        return self.config.discriminator_input == "displacement"
+
+    def _displacement_modules(self) -> list:
+        return [] if self.displacement is None else [self.displacement, self.displacement_norm]
+
     # --- data statistics --------------------------------------------------------------------
     def observe(self, batch: TensorDictBase) -> None:
         """Adds a collected batch of env steps to the running input statistics."""
         for norm in self._norms():
             norm.update(batch)
+        if self.displacement is not None:
+            self.displacement_norm.update(self.displacement(batch.exclude("next")))
         self.discriminator.update_norm(batch)
 
     def set_training_step(self, step: int) -> None:
@@ -355,6 +382,8 @@ class HASAgent(OptimizersMixin, nn.Module):
                     for key in (k, ("next", k) if isinstance(k, str) else ("next", *k))]
 
         low = [*self.low_loss.in_keys, *self.intrinsic_reward.in_keys, *self.discriminator_loss.in_keys]
+        if self.displacement is not None:
+            low += [*self.displacement.in_keys, ("next", _keys.STATE)]
         high = list(self.high_loss.in_keys)
         if self.termination_loss is not None:
             high += self.termination_loss.in_keys
@@ -392,6 +421,8 @@ class HASAgent(OptimizersMixin, nn.Module):
     def update_low(self, batch: TensorDictBase) -> dict[str, float]:
         """One SAC step of pi_o on the intrinsic reward, relabelled with the current q_psi."""
         self._low_norm()(batch)
+        if self.displacement is not None:
+            self.displacement_norm(self.displacement(batch))
         self.intrinsic_reward(batch)
         out = self._low_forward(batch)
         self._step("low", out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])

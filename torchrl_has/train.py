@@ -257,7 +257,9 @@ def episode_limit(env, action_repeat: int = 1) -> int:
 def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int):
     """The task's env with the HAS scheduler transform appended."""
     env = make_env(task, seed=seed, num_envs=num_envs)
-    env.append_transform(OptionScheduler(agent.option_dim, agent.k, discrete=agent.discrete))
+    # anchored skills: the env carries each option's origin state too
+    origin = _keys.STATE if agent.discriminator_input == "displacement" else None
+    env.append_transform(OptionScheduler(agent.option_dim, agent.k, discrete=agent.discrete, origin_key=origin))
     return env
 
 

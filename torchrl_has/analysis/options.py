@@ -136,12 +136,16 @@ def _positions(state: np.ndarray, task: str) -> np.ndarray:
 # --- acting ------------------------------------------------------------------------------------
 @torch.no_grad()
 def _intra_actions(agent, observation: torch.Tensor, option: torch.Tensor,
-                   state: torch.Tensor) -> torch.Tensor:
-    """The intra-option policy's mean action for each row (goal-free skills read ``state``)."""
+                   state: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
+    """The intra-option policy's mean action for each row (goal-free skills read ``state``;
+    anchored skills the displacement from ``origin``, the state the option started at)."""
     td = TensorDict({_keys.OBSERVATION: observation, _keys.STATE: state, _keys.OPTION: option},
                     batch_size=observation.shape[:1])
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         agent.normalize(td)
+        if getattr(agent, "displacement", None) is not None:
+            td.set(_keys.OPTION_DISPLACEMENT, state - origin)
+            agent.displacement_norm(td)
         agent.intra_policy(td)
     return td.get(_keys.ACTION)
 
@@ -388,9 +392,9 @@ def option_trajectories(
             hi = min(lo + chunk, n_options)
             batch = batcher.batch(hi - lo)
             observation = batcher.start_observation.expand(hi - lo, -1)
-            state = batcher.start_state.expand(hi - lo, -1)
+            state = origin = batcher.start_state.expand(hi - lo, -1)
             for t in range(steps):
-                actions = _intra_actions(agent, observation, options[lo:hi], state)
+                actions = _intra_actions(agent, observation, options[lo:hi], state, origin)
                 observation, state = batcher.step(batch, actions)
                 positions[lo:hi, t + 1] = _positions(state.numpy().astype(float), task)
             del batch

@@ -1,3 +1,4 @@
+from torchrl_has.modules.displacement import OptionDisplacement, active_origin, option_starts
 from torchrl_has.modules.discriminator import INPUT_FORMS, IntrinsicReward, OptionDiscriminator
 from torchrl_has.modules.intra_option import make_critic, make_discrete_critic, make_intra_option_policy
 from torchrl_has.modules.normalization import ObservationNorm, RunningNorm
@@ -22,13 +23,16 @@ __all__ = [
     "IntrinsicReward",
     "ObservationNorm",
     "OptionDiscriminator",
+    "OptionDisplacement",
     "RunningNorm",
     "TerminationNetwork",
+    "active_origin",
     "interruption_incentive",
     "make_critic",
     "make_discrete_critic",
     "make_intra_option_policy",
     "make_option_policy",
     "option_spec",
+    "option_starts",
     "switch_probability",
 ]

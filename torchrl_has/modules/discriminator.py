@@ -6,7 +6,10 @@ HAS-CO). Its input is one of three forms (``HAS-SPEC.md``):
 
 - ``"state"``: s_{t+1}, the paper's form (default);
 - ``"state_action"``: (s_{t+1}, a_t), HIDIO's default;
-- ``"state_difference"``: s_{t+1} - s_t, for observations without velocities.
+- ``"state_difference"``: s_{t+1} - s_t, for observations without velocities;
+- ``"displacement"``: s_{t+1} - s_start, the state's displacement since the option's first
+  step (anchored skills: keeping the option holds the place it leads to; see
+  :mod:`torchrl_has.modules.displacement`). Needs the scheduler's ``"option_origin"``.
 
 With ``homogeneous=True`` (``"state_difference"`` only) the mean network has no biases and
 its input is scaled, not centred: its pre-tanh mean m satisfies m(c d) = c m(d) for c >= 0
@@ -36,9 +39,10 @@ from torch import nn
 
 from torchrl_has import _keys
 from torchrl_has.modules._nets import check_positive_int, mlp
+from torchrl_has.modules.displacement import active_origin
 from torchrl_has.modules.normalization import RunningNorm
 
-INPUT_FORMS = ("state", "state_action", "state_difference")
+INPUT_FORMS = ("state", "state_action", "state_difference", "displacement")
 
 
 class OptionDiscriminator(TensorDictModuleBase):
@@ -48,7 +52,8 @@ class OptionDiscriminator(TensorDictModuleBase):
         state_dim: size of the state the discriminator reads (Fetch: the goal-free
             observation).
         option_dim: option dimension n (or N when ``discrete``).
-        input_form: one of ``"state"``, ``"state_action"``, ``"state_difference"``.
+        input_form: one of ``"state"``, ``"state_action"``, ``"state_difference"``,
+            ``"displacement"``.
         action_dim: action size (needed for ``"state_action"``).
         discrete: categorical over one-hot options instead of a Gaussian.
         hidden: hidden layer sizes.
@@ -73,6 +78,9 @@ class OptionDiscriminator(TensorDictModuleBase):
         next_state: NestedKey = ("next", _keys.STATE)
         action: NestedKey = _keys.ACTION
         option: NestedKey = _keys.OPTION
+        origin: NestedKey = _keys.OPTION_ORIGIN
+        prev_option: NestedKey = _keys.PREV_OPTION
+        is_init: NestedKey = _keys.IS_INIT
         log_prob: NestedKey = "discriminator_log_prob"
 
     def __init__(
@@ -128,6 +136,8 @@ class OptionDiscriminator(TensorDictModuleBase):
             keys.append(k.action)
         elif self.input_form == "state_difference":
             keys.append(k.state)
+        elif self.input_form == "displacement":
+            keys += [k.state, k.origin, k.prev_option, k.is_init]
         self.in_keys = keys
         self.out_keys = [k.log_prob]
 
@@ -145,7 +155,14 @@ class OptionDiscriminator(TensorDictModuleBase):
             return next_state
         if self.input_form == "state_action":
             return torch.cat([next_state, tensordict.get(k.action)], -1)
-        return next_state - tensordict.get(k.state)
+        state = tensordict.get(k.state)
+        if self.input_form == "displacement":
+            origin = active_origin(
+                state, tensordict.get(k.origin), tensordict.get(k.option),
+                tensordict.get(k.prev_option), tensordict.get(k.is_init),
+            )
+            return next_state - origin
+        return next_state - state
 
     def update_norm(self, tensordict: TensorDictBase) -> None:
         """Adds a collected batch's inputs to the running statistics."""

@@ -29,8 +29,12 @@ def make_intra_option_policy(
     obs_key: NestedKey = _keys.OBSERVATION_NORM,
     option_key: NestedKey = _keys.OPTION,
     action_key: NestedKey = _keys.ACTION,
+    extra_keys: Sequence[NestedKey] = (),
+    extra_dim: int = 0,
 ) -> ProbabilisticActor:
-    """Builds pi_o(a|s,o) as a ``ProbabilisticActor`` reading ``obs_key`` and ``option_key``.
+    """Builds pi_o(a|s,o) as a ``ProbabilisticActor`` reading ``obs_key`` and ``option_key``
+    (and ``extra_keys``, of total size ``extra_dim``, concatenated after them: anchored
+    skills read the displacement since the option's start).
 
     Example:
         >>> import torch
@@ -44,8 +48,8 @@ def make_intra_option_policy(
     check_positive_int("obs_dim", obs_dim)
     check_positive_int("option_dim", option_dim)
     act_dim = action_spec.shape[-1]
-    net = NormalHead(obs_dim + option_dim, act_dim, hidden)
-    module = TensorDictModule(net, in_keys=[obs_key, option_key], out_keys=["loc", "scale"])
+    net = NormalHead(obs_dim + option_dim + extra_dim, act_dim, hidden)
+    module = TensorDictModule(net, in_keys=[obs_key, option_key, *extra_keys], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         module,
         in_keys=["loc", "scale"],

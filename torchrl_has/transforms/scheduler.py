@@ -14,6 +14,10 @@ batched envs, partial resets and ``ParallelEnv`` workers each carry their own:
                            segment it is the high-level reward R_t of Eq. 2
 ``option_length``          length of the current uninterrupted run of the option
                            (0 at reset, 1 on the step an option starts)
+``option_origin``          with ``origin_key``: the state (under ``origin_key``) at the
+                           first step of o-, the option active before this step; the
+                           state itself at reset (anchored skills,
+                           :mod:`torchrl_has.modules.displacement`)
 =========================  ==========================================================
 
 The activated option ``"option"`` is declared as part of the action spec: the acting
@@ -43,10 +47,12 @@ class OptionScheduler(Transform):
         option_dim: option dimension n (or N options when ``discrete``); >= 1.
         k: intra-option step, a decision every k env steps; >= 1 (k = 1 decides every step).
         discrete: options are one-hot vectors over ``option_dim`` values (HAS-CO).
+        origin_key: an observation key (e.g. ``"state"``): also carry ``"option_origin"``,
+            its value where the previous option started (``None``: not carried).
 
     Keys are renamed with :meth:`set_keys` (``option``, ``prev_option``,
     ``steps_since_decision``, ``is_decision``, ``segment_reward``, ``option_length``,
-    ``reward``).
+    ``option_origin``, ``reward``).
 
     Example:
         >>> from torchrl_has.envs import make_env
@@ -65,25 +71,32 @@ class OptionScheduler(Transform):
         is_decision: NestedKey = _keys.IS_DECISION
         segment_reward: NestedKey = _keys.SEGMENT_REWARD
         option_length: NestedKey = _keys.OPTION_LENGTH
+        option_origin: NestedKey = _keys.OPTION_ORIGIN
         reward: NestedKey = _keys.REWARD
         reset: NestedKey = "_reset"
 
-    def __init__(self, option_dim: int, k: int = 3, *, discrete: bool = False) -> None:
+    def __init__(
+        self, option_dim: int, k: int = 3, *, discrete: bool = False, origin_key: NestedKey | None = None
+    ) -> None:
         self.option_dim = check_positive_int("option_dim", option_dim)
         self.k = check_positive_int("k", k)
         self.discrete = discrete
+        self.origin_key = origin_key
         self.tensor_keys = self._AcceptedKeys()
         super().__init__(in_keys=[], out_keys=self._state_keys())
 
     def _state_keys(self) -> list[NestedKey]:
         keys = self.tensor_keys
-        return [
+        out = [
             keys.prev_option,
             keys.steps_since_decision,
             keys.is_decision,
             keys.segment_reward,
             keys.option_length,
         ]
+        if self.origin_key is not None:
+            out.append(keys.option_origin)
+        return out
 
     def set_keys(self, **kwargs: NestedKey) -> OptionScheduler:
         """Renames tensordict keys, e.g. ``set_keys(option="my_option")``."""
@@ -106,6 +119,8 @@ class OptionScheduler(Transform):
             keys.segment_reward: torch.zeros(*batch, 1, device=device),
             keys.option_length: torch.zeros(*batch, 1, dtype=torch.long, device=device),
         }
+        if self.origin_key is not None:
+            fresh[keys.option_origin] = tensordict_reset.get(self.origin_key).clone()
         for key, value in fresh.items():
             old = None if tensordict is None or reset is None else tensordict.get(key, None)
             if old is not None:
@@ -148,6 +163,12 @@ class OptionScheduler(Transform):
         # an option starts (length 1) where it changed; after a reset length is 0, and
         # 0 + 1 is that start's 1 whether or not the option differs from the zeros
         next_tensordict.set(keys.option_length, length.add(1).masked_fill_(changed, 1))
+        if self.origin_key is not None:
+            # the option run starts where the length restarts: changed, or after a reset
+            starts = changed | (length == 0)
+            state = tensordict.get(self.origin_key)
+            origin = tensordict.get(keys.option_origin)
+            next_tensordict.set(keys.option_origin, torch.where(starts, state, origin.to(state.dtype)))
         return next_tensordict
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -171,6 +192,16 @@ class OptionScheduler(Transform):
         observation_spec[keys.option_length] = Unbounded(
             (*shape, 1), dtype=torch.long, device=device
         )
+        if self.origin_key is not None:
+            if self.origin_key not in observation_spec.keys(True):
+                raise KeyError(
+                    f"origin_key {self.origin_key!r} is not an observation of the env "
+                    f"(it has {sorted(map(str, observation_spec.keys(True, True)))})"
+                )
+            state_spec = observation_spec[self.origin_key]
+            observation_spec[keys.option_origin] = Unbounded(
+                state_spec.shape, dtype=state_spec.dtype, device=device
+            )
         return observation_spec
 
     def transform_input_spec(self, input_spec: Composite) -> Composite:
@@ -186,4 +217,5 @@ class OptionScheduler(Transform):
         return input_spec
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(option_dim={self.option_dim}, k={self.k}, discrete={self.discrete})"
+        origin = "" if self.origin_key is None else f", origin_key={self.origin_key!r}"
+        return f"{type(self).__name__}(option_dim={self.option_dim}, k={self.k}, discrete={self.discrete}{origin})"
