@@ -3,6 +3,7 @@ frames/s with the env stepping in a worker while the learners update.
 
     python benchmarks/bench_collectors.py [--task FetchReach] [--frames 1500] [--rounds 2]
     python benchmarks/bench_collectors.py --part loop --upf 1.0 --loop-frames 2500
+    python benchmarks/bench_collectors.py --ray   # and RayCollector on a loopback Ray
 
 ``--part collect``: each collector (``single``, ``multi_sync`` with 1 and 2 workers,
 ``multi_async`` with 2) steps the HAS acting policy of an untrained agent, with no
@@ -12,7 +13,9 @@ Trainer as the recipes run it, ``single`` against ``multi_async`` (1 and 2 worke
 ``bench_loop.py``), timed from the first update on. Cases run one after another in
 rounds, the order rotated each round, and each figure is the median over rounds: this
 machine's speed drifts over minutes, and worker processes cannot be interleaved batch by
-batch as ``bench_loop.py`` does.
+batch as ``bench_loop.py`` does. ``--ray`` adds ``ray`` cases (1 and 2 actors for
+collection, 2 for the loop) on a local Ray started once on 127.0.0.1, whose start-up is
+not timed (nor are the actors': the first batch is not timed).
 """
 
 from __future__ import annotations
@@ -95,7 +98,15 @@ def main() -> None:
     parser.add_argument("--loop-frames", type=int, default=2500, help="env steps of each loop run")
     parser.add_argument("--upf", type=float, default=1.0, help="low-level updates per env step (loop)")
     parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--ray", action="store_true", help="add RayCollector cases (a loopback Ray)")
     args = parser.parse_args()
+    collect_cases, loop_cases = COLLECT_CASES, LOOP_CASES
+    if args.ray:
+        import ray
+
+        ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False)
+        collect_cases += (("ray", 1), ("ray", 2))
+        loop_cases += (("ray", 2),)
     torch.set_num_threads(1)
     cfg = TrainConfig(
         task=args.task, total_frames=args.loop_frames, warmup_frames=300,
@@ -105,7 +116,7 @@ def main() -> None:
     )
     print(f"{args.task}, {machine()}\n", flush=True)
     if args.part in ("collect", "both"):
-        rates = rounds_of(COLLECT_CASES, args.rounds,
+        rates = rounds_of(collect_cases, args.rounds,
                           lambda case: collector_rate(cfg, case[0], case[1], args.frames))
         base = rates[("single", 1)][0]
         rows = [[kind, workers, rate, rate / base, " / ".join(f"{x:.0f}" for x in each)]
@@ -113,7 +124,7 @@ def main() -> None:
         print(f"\ncollection only, HAS acting policy, {args.frames} env steps per case\n")
         print(table(["collector", "workers", "env steps/s", "vs single", "per round"], rows))
     if args.part in ("loop", "both"):
-        rates = rounds_of(LOOP_CASES, args.rounds, lambda case: loop_rate(cfg, case[0], case[1]))
+        rates = rounds_of(loop_cases, args.rounds, lambda case: loop_rate(cfg, case[0], case[1]))
         base = rates[("single", 1)][0]
         rows = [[kind, workers, rate, rate / base, " / ".join(f"{x:.1f}" for x in each)]
                 for (kind, workers), (rate, each) in rates.items()]

@@ -21,8 +21,9 @@ collector:
   total_frames: 6000        # env steps of training; also T of the interruption incentive (Eq. 8)
   frames_per_batch: 50
   warmup_frames: 1000       # env steps collected before the first update
-  kind: single              # single (this process) | multi_sync | multi_async (worker processes)
-  workers: 1                # worker processes of multi_sync / multi_async, each with env.num_envs envs
+  kind: single              # single (this process) | multi_sync | multi_async (worker processes) | ray
+  workers: 1                # worker processes (Ray actors) of the other kinds, each with env.num_envs envs
+  ray_address: null         # kind=ray: null starts a local Ray for the run; auto joins this machine's cluster
 
 replay_buffer:
   size: 200000              # low-level capacity in env steps (the high level keeps size // k);

@@ -1,10 +1,21 @@
-"""Run variants x seeds of recipes/train.py and write one results table.
+"""Run variants x tasks x seeds of recipes/train.py, on Ray, and write one results table.
 
     python recipes/sweep.py --variants has,sac --seeds 0,1 --jobs 2 --out runs/sweeps/reach \
         env.task=FetchReach collector.total_frames=30000
+    # the whole grid on a Ray cluster (ray start --head / --address=... on each machine):
+    python recipes/sweep.py --address auto --variants has,sac --tasks FetchReach,FetchPush \
+        --seeds 0,1,2 --out /shared/runs/grid collector.total_frames=200000
 
-Each run gets ``<out>/<variant>_s<seed>/`` (its own log in ``stdout.log``); at most
-``--jobs`` run at once (one thread each: on a 2-core machine, 2). A run that already has a
+Each run is one Ray task asking for ``--cpus-per-run`` CPUs (1: a run is one thread), which
+starts ``recipes/train.py`` in a subprocess and waits for it. By default the sweep starts a
+local Ray with ``--jobs`` CPUs, so at most ``--jobs`` runs go at once (on a 2-core machine,
+2); with ``--address`` it joins a running cluster, whose CPUs decide how many run at once,
+on whichever machines have them. Every machine must see the checkout at the same path and
+``--out`` on a shared filesystem. ``--engine process`` runs the same commands in a pool of
+``--jobs`` local subprocesses, without Ray.
+
+Each run gets ``<out>/<variant>_s<seed>/`` (``<out>/<task>/<variant>_s<seed>/`` with
+``--tasks``; its own log in ``stdout.log``). A run that already has a
 ``summary.json`` is skipped and one with only a checkpoint is resumed (with its own
 settings), so re-running the same command after an interruption finishes the sweep. A run
 stopped by SIGINT/SIGTERM is reported as stopped and resumable, not as finished; the sweep
@@ -16,6 +27,7 @@ seeds) and ``curves.csv`` (per-seed evaluation curves) are written to ``--out``.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import subprocess
 import sys
@@ -46,27 +58,111 @@ def _run_all(pending, running, stopped, failed, jobs: int) -> None:
             run_dir, proc = item
             if proc.poll() is not None:
                 running.remove(item)
-                code = proc.returncode
-                if code == 0:
-                    print(f"finished: {run_dir}")
-                elif code in STOPPED_CODES or -code in STOP_SIGNALS:
-                    print(f"stopped ({code}), resumable: {run_dir}")
-                    stopped.append(run_dir)
-                else:
-                    print(f"FAILED ({code}): {run_dir}")
-                    failed.append(run_dir)
+                _sort(run_dir, proc.returncode, stopped, failed)
+
+
+def _sort(run_dir: Path, code: int, stopped: list, failed: list) -> None:
+    if code == 0:
+        print(f"finished: {run_dir}")
+    elif code in STOPPED_CODES or -code in STOP_SIGNALS:
+        print(f"stopped ({code}), resumable: {run_dir}")
+        stopped.append(run_dir)
+    else:
+        print(f"FAILED ({code}): {run_dir}")
+        failed.append(run_dir)
+
+
+def _unblock_stop_signals() -> None:
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+def run_one(run_dir: str, cmd: list[str]) -> int:
+    """One run as a subprocess, its output appended to ``stdout.log``; returns its exit
+    code. A cancel (KeyboardInterrupt in this process) is passed on as SIGINT, and the run
+    stops after its batch with a checkpoint."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / "stdout.log", "a") as log:
+        # Ray's workers block SIGINT and SIGTERM, and a child inherits the mask: unblocked,
+        # the run can be stopped (with a checkpoint) as when it is started by hand
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_unblock_stop_signals)
+        try:
+            # polled, not proc.wait(): Ray's cancel raises KeyboardInterrupt between Python
+            # bytecodes, which a blocking wait never reaches
+            while proc.poll() is None:
+                time.sleep(0.5)
+            return proc.returncode
+        except KeyboardInterrupt:
+            proc.send_signal(signal.SIGINT)
+            return proc.wait()
+
+
+def _run_ray(pending, stopped, failed, *, address: str | None, jobs: int, cpus_per_run: float) -> None:
+    """Runs every pending run as a Ray task and sorts them as they end."""
+    import ray
+
+    if address is None:
+        # Ray starts its workers at nice 15 unless told otherwise: the runs would then
+        # yield the cores to any other process on the machine
+        os.environ.setdefault("RAY_worker_niceness", "0")
+        ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
+    else:
+        ray.init(address=address, log_to_driver=False)
+    try:
+        print(f"ray: {ray.cluster_resources().get('CPU', 0):g} CPUs, {cpus_per_run:g} per run")
+        module = sys.modules[run_one.__module__]
+        if module.__name__ != "__main__":
+            # imported (as in the tests): Ray's workers need not find this file on their path
+            ray.cloudpickle.register_pickle_by_value(module)
+        task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(run_one)
+        running = {}
+        for run_dir, cmd in pending:
+            print(f"start: {' '.join(cmd[1:])}")
+            running[task.remote(str(run_dir), cmd)] = run_dir
+        try:
+            while running:
+                done, _ = ray.wait(list(running), num_returns=1)
+                run_dir = running.pop(done[0])
+                _sort(run_dir, ray.get(done[0]), stopped, failed)
+        except KeyboardInterrupt:
+            # each running task passes the interrupt on to its run, which checkpoints
+            print("interrupted: waiting for the running runs to write their checkpoints")
+            for ref in running:
+                ray.cancel(ref)
+            for ref, run_dir in running.items():
+                try:
+                    code = ray.get(ref)
+                except (ray.exceptions.TaskCancelledError, ray.exceptions.RayTaskError):
+                    code = 128 + signal.SIGINT  # cancelled before it started
+                print(f"stopped ({code}), resumable: {run_dir}")
+                stopped.append(run_dir)
+            raise
+    finally:
+        ray.shutdown()
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--variants", default="has,sac", help="comma-separated variant names")
     parser.add_argument("--seeds", default="0,1", help="comma-separated seeds")
-    parser.add_argument("--jobs", type=int, default=2, help="runs at once")
+    parser.add_argument("--tasks", default=None,
+                        help="comma-separated tasks (each in <out>/<task>/); default: the one "
+                             "env.task gives, in <out> itself")
+    parser.add_argument("--jobs", type=int, default=2, help="runs at once on this machine (without --address)")
     parser.add_argument("--out", default="runs/sweep", help="sweep directory")
+    parser.add_argument("--engine", choices=("ray", "process"), default="ray",
+                        help="ray: one Ray task per run (default); process: a local subprocess pool")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster to join ('auto': this machine's); default: a local Ray")
+    parser.add_argument("--cpus-per-run", type=float, default=1.0, help="Ray CPUs each run asks for")
     parser.add_argument("overrides", nargs="*", help="hydra overrides for every run")
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
+    if args.cpus_per_run <= 0:
+        parser.error("--cpus-per-run must be > 0")
+    if args.address is not None and args.engine != "ray":
+        parser.error("--address needs --engine ray")
     variants = [v for v in args.variants.split(",") if v]
     known = sorted(p.stem for p in (HERE / "variant").glob("*.yaml"))
     unknown = [v for v in variants if v not in known]
@@ -74,40 +170,55 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown variant(s) {unknown}; known: {known}")
     seeds = [int(s) for s in args.seeds.split(",") if s]
     out = Path(args.out).resolve()
+    tasks = [t for t in (args.tasks or "").split(",") if t]
+    if tasks and any(o.startswith("env.task=") for o in args.overrides):
+        parser.error("give the tasks with --tasks or env.task=..., not both")
+    grid = [(out / t, [f"env.task={t}"]) for t in tasks] or [(out, [])]
 
     pending = []
-    for variant in variants:
-        for seed in seeds:
-            run_dir = out / f"{variant}_s{seed}"
-            if (run_dir / "summary.json").exists():
-                print(f"done already: {run_dir}")
-                continue
-            if any((run_dir / name).exists() for name in (CHECKPOINT, PREVIOUS_CHECKPOINT)):
-                # a resume continues the run with its own settings
-                cmd = [sys.executable, str(HERE / "train.py"), f"resume={run_dir}"]
-            else:
-                cmd = [sys.executable, str(HERE / "train.py"), f"variant={variant}",
-                       f"seed={seed}", f"hydra.run.dir={run_dir}", *args.overrides]
-            pending.append((run_dir, cmd))
+    for root, task_override in grid:
+        for variant in variants:
+            for seed in seeds:
+                run_dir = root / f"{variant}_s{seed}"
+                if (run_dir / "summary.json").exists():
+                    print(f"done already: {run_dir}")
+                    continue
+                if any((run_dir / name).exists() for name in (CHECKPOINT, PREVIOUS_CHECKPOINT)):
+                    # a resume continues the run with its own settings
+                    cmd = [sys.executable, str(HERE / "train.py"), f"resume={run_dir}"]
+                else:
+                    cmd = [sys.executable, str(HERE / "train.py"), f"variant={variant}",
+                           f"seed={seed}", f"hydra.run.dir={run_dir}", *task_override, *args.overrides]
+                pending.append((run_dir, cmd))
 
-    running: list[tuple[Path, subprocess.Popen]] = []
     failed, stopped = [], []
     try:
-        _run_all(pending, running, stopped, failed, args.jobs)
+        if args.engine == "ray":
+            # the runs' one thread each, on whichever machine they land
+            os.environ.setdefault("OMP_NUM_THREADS", "1")
+            _run_ray(pending, stopped, failed, address=args.address, jobs=args.jobs,
+                     cpus_per_run=args.cpus_per_run)
+        else:
+            running: list[tuple[Path, subprocess.Popen]] = []
+            try:
+                _run_all(pending, running, stopped, failed, args.jobs)
+            except KeyboardInterrupt:
+                # Ctrl-C reaches the runs too: each stops after its batch with a checkpoint
+                print("interrupted: waiting for the running runs to write their checkpoints")
+                for run_dir, proc in running:
+                    proc.wait()
+                    print(f"stopped ({proc.returncode}), resumable: {run_dir}")
+                    stopped.append(run_dir)
+                raise
     except KeyboardInterrupt:
-        # Ctrl-C reaches the runs too: each stops after its batch with a checkpoint
-        print("interrupted: waiting for the running runs to write their checkpoints")
-        for run_dir, proc in running:
-            proc.wait()
-            print(f"stopped ({proc.returncode}), resumable: {run_dir}")
-            stopped.append(run_dir)
         return 130
 
-    runs = load_summaries(out)
-    if runs:
-        paths = write_results(runs, out)
-        print(paths["md"].read_text())
-        print(f"written: {', '.join(str(p) for p in paths.values())}")
+    for root, _ in grid:
+        runs = load_summaries(root)
+        if runs:
+            paths = write_results(runs, root)
+            print(paths["md"].read_text())
+            print(f"written: {', '.join(str(p) for p in paths.values())}")
     if stopped:
         print(f"{len(stopped)} run(s) stopped by a signal with their checkpoint; the same "
               f"command resumes them: {[str(f) for f in stopped]}")

@@ -25,6 +25,7 @@ KEYS = {
     "env.num_envs": "num_envs",
     "collector.kind": "collector_kind",
     "collector.workers": "collector_workers",
+    "collector.ray_address": "collector_ray_address",
     "collector.warmup_frames": "warmup_frames",
     "optim.low_updates_per_frame": "low_updates_per_frame",
     "optim.high_updates_per_frame": "high_updates_per_frame",

@@ -10,7 +10,7 @@ import torch
 from tensordict.nn import TensorDictSequential
 
 from torchrl_has import _keys
-from torchrl_has.collectors import as_rows, make_collector, tag_worker, worker_seeds
+from torchrl_has.collectors import GlobalTrajIds, as_rows, make_collector, tag_worker, worker_seeds
 from torchrl_has.agent import HASConfig
 from torchrl_has.envs import make_env
 from torchrl_has.settings import ConfigError
@@ -45,6 +45,23 @@ def test_bad_collector_settings_are_refused_by_name():
         dataclasses.replace(TINY, collector_workers=2).validate()
     with pytest.raises(ConfigError, match="collector_workers must be a number that, times num_envs, divides"):
         dataclasses.replace(TINY, collector_kind="multi_sync", collector_workers=3).validate()
+    with pytest.raises(ConfigError, match="collector_ray_address must be null unless collector_kind='ray'"):
+        dataclasses.replace(TINY, collector_ray_address="auto").validate()
+    dataclasses.replace(TINY, collector_kind="ray", collector_workers=2, collector_ray_address="auto").validate()
+
+
+def test_global_trajectory_ids_are_unique_across_workers_that_count_from_zero():
+    from tensordict import TensorDict
+
+    # two workers of three, each with trajectories 0 and 1 of its own
+    batch = TensorDict({_keys.WORKER: torch.tensor([[0], [0], [2], [2]]),
+                        _keys.TRAJ_IDS: torch.tensor([0, 1, 0, 1])}, [4])
+    ids = GlobalTrajIds(3)(batch.clone()).get(_keys.TRAJ_IDS)
+    assert ids.tolist() == [0, 3, 2, 5]
+    # a batch of [envs, T] rows keeps its shape
+    rows = TensorDict({_keys.WORKER: torch.ones(2, 5, 1, dtype=torch.long),
+                       _keys.TRAJ_IDS: torch.arange(10).reshape(2, 5)}, [2, 5])
+    assert torch.equal(GlobalTrajIds(2)(rows).get(_keys.TRAJ_IDS), torch.arange(10).reshape(2, 5) * 2 + 1)
 
 
 def _policy_outputs(agent, batch):
@@ -146,3 +163,75 @@ def test_a_seeded_multi_sync_run_collects_the_same_data_twice():
             trainer.close()
     assert actions[0].shape[0] >= 58
     assert torch.equal(actions[0], actions[1])
+
+
+# --- Ray: a local cluster on the loopback address, started and shut down by the tests -------
+@pytest.fixture(scope="module")
+def local_ray():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False,
+             log_to_driver=False)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sync", [True, False], ids=["synced", "control-not-synced"])
+def test_ray_workers_act_with_the_weights_norms_and_step_sent_to_them(local_ray, sync):
+    env = make_has_env("PointMass", AGENT, seed=0, num_envs=1)
+    agent = make_agent(env, AGENT)
+    collector = make_collector(
+        "ray", functools.partial(make_has_env, "PointMass", AGENT, num_envs=1),
+        agent.policy, frames_per_batch=20, seed=0, workers=2,
+    )
+    try:
+        batches = iter(collector)
+        first = as_rows(next(batches))
+        agent.observe(first)
+        agent.set_training_step(123)
+        with torch.no_grad():
+            for p in agent.policy.parameters():
+                p.add_(0.05 * torch.randn_like(p))
+        if sync:
+            collector.update_policy_weights_()
+        # each worker's next request comes after the update; a batch already in flight
+        # (the other worker's first one) was collected before it
+        in_flight = {0, 1} - {int(first[_keys.WORKER].reshape(-1)[0])}
+        checked = 0
+        while checked < 3:
+            batch = as_rows(next(batches))
+            worker = int(batch[_keys.WORKER].reshape(-1)[0])
+            if worker in in_flight:
+                in_flight.discard(worker)
+                continue
+            norm, loc, _ = _policy_outputs(agent, batch)
+            same = (torch.allclose(norm, batch[_keys.OBSERVATION_NORM], atol=1e-6),
+                    torch.allclose(loc, batch["loc"], atol=1e-5))
+            assert all(same) if sync else not any(same), (worker, same)
+            checked += 1
+    finally:
+        collector.shutdown()
+        env.close()
+    assert local_ray.is_initialized()  # the collector used the cluster it found, and left it up
+
+
+@pytest.mark.slow
+def test_training_with_ray_actors(local_ray):
+    cfg = dataclasses.replace(TINY, collector_kind="ray", collector_workers=2)
+    trainer = Trainer(cfg)
+    try:
+        result = trainer.run()
+        storage = trainer.buffers["low"].storage
+        low = storage._storage[: len(storage)]  # every stored key (sampling reads fewer)
+    finally:
+        trainer.close()
+    assert result["final"]["frames"] == 120
+    assert trainer.n_updates["low"] > 0 and trainer.n_updates["high"] > 0
+    assert 120 - 2 <= len(low) <= 120
+    assert set(low[_keys.WORKER].reshape(-1).tolist()) == {0, 1}
+    # trajectory ids: one worker's never repeat another's
+    traj, worker = low[_keys.TRAJ_IDS].reshape(-1), low[_keys.WORKER].reshape(-1)
+    for t in traj.unique():
+        assert worker[traj == t].unique().numel() == 1

@@ -157,3 +157,63 @@ def test_the_sweep_reports_stopped_runs_as_stopped_and_resumable(tmp_path, capsy
     assert [p.name for p in failed] == ["bad"]
     out = capsys.readouterr().out
     assert "finished: " in out and "stopped (130), resumable" in out and "FAILED (1)" in out
+
+
+def test_the_ray_sweep_sorts_its_runs_as_the_process_pool_does(tmp_path, capsys):
+    pytest.importorskip("ray")
+    codes = {"ok": 0, "int": 130, "term": 143, "bad": 1}
+    pending = [(tmp_path / name, [sys.executable, "-c", f"print('run {name}'); raise SystemExit({code})"])
+               for name, code in codes.items()]
+    stopped, failed = [], []
+    sweep._run_ray(pending, stopped, failed, address=None, jobs=2, cpus_per_run=1)
+    assert sorted(p.name for p in stopped) == ["int", "term"]
+    assert [p.name for p in failed] == ["bad"]
+    assert (tmp_path / "ok" / "stdout.log").read_text() == "run ok\n"  # the run's output, in its log
+    out = capsys.readouterr().out
+    assert "ray: 2 CPUs, 1 per run" in out and "finished: " in out and "FAILED (1)" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--engine", "process", "--address", "auto"], "--address needs --engine ray"),
+    (["--tasks", "FetchReach", "env.task=FetchPush"], "give the tasks with --tasks or env.task"),
+    (["--cpus-per-run", "0"], "--cpus-per-run must be > 0"),
+])
+def test_the_sweep_refuses_contradicting_arguments(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(["--out", "unused", *argv])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_task_grid_gives_each_task_its_own_directory(tmp_path, monkeypatch):
+    seen = []
+    monkeypatch.setattr(sweep, "_run_all", lambda pending, *rest: seen.extend(pending))
+    assert sweep.main(["--engine", "process", "--variants", "has", "--seeds", "0,1", "--tasks",
+                       "PointMass,FetchReach", "--out", str(tmp_path), "collector.total_frames=10"]) == 0
+    dirs = sorted(str(d.relative_to(tmp_path)) for d, _ in seen)
+    assert dirs == ["FetchReach/has_s0", "FetchReach/has_s1", "PointMass/has_s0", "PointMass/has_s1"]
+    for run_dir, cmd in seen:
+        assert f"env.task={run_dir.parent.name}" in cmd and "collector.total_frames=10" in cmd
+
+
+def test_a_cancelled_ray_task_passes_the_interrupt_to_its_run(tmp_path):
+    ray = pytest.importorskip("ray")
+    # a "run" that stops on SIGINT with train.py's code for it, and never on its own
+    script = ("import signal, sys, time\n"
+              "signal.signal(signal.SIGINT, lambda *a: sys.exit(130))\n"
+              "print('started', flush=True)\n"
+              "while True: time.sleep(0.1)\n")
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        ray.cloudpickle.register_pickle_by_value(sweep)
+        task = ray.remote(num_cpus=1, max_retries=0)(sweep.run_one)
+        ref = task.remote(str(tmp_path / "run"), [sys.executable, "-c", script])
+        log = tmp_path / "run" / "stdout.log"
+        deadline = time.time() + 120
+        while not (log.exists() and "started" in log.read_text()):
+            assert time.time() < deadline, "the run did not start"
+            time.sleep(0.2)
+        ray.cancel(ref)
+        assert ray.get(ref, timeout=60) == 130
+    finally:
+        ray.shutdown()

@@ -8,6 +8,10 @@ A run collects with one of TorchRL's collectors (``collector.kind`` of the recip
                 a batch holds every worker's share, stacked (``[workers * B, T]``)
 ``multi_async`` ``MultiAsyncCollector``: each batch is one worker's, and the workers go
                 on stepping while the learners update
+``ray``         ``torchrl.collectors.distributed.RayCollector``: as ``multi_async``, with
+                each worker a Ray actor (one CPU) on a Ray cluster: a local one started
+                for the run, or the cluster at ``ray_address`` (``"auto"``: the one this
+                machine belongs to), whose actors may run on other machines
 ==============  ===================================================================
 
 Nothing in the acting policy or the scheduler changes between them: the option state
@@ -18,25 +22,34 @@ worker's env carries its own. Each worker's env is tagged with its index
 batches of different workers interleave.
 
 Workers act with weights the training process sends them after its updates
-(``update_policy_weights_()``, TorchRL's ``SharedMemWeightSyncScheme(atomic=True)``): the
-parameters and the buffers of the whole acting policy, so the observation statistics and
-the termination's training step (the incentive's schedule) travel with the networks.
+(``update_policy_weights_()``, TorchRL's ``SharedMemWeightSyncScheme(atomic=True)``; for
+Ray, :class:`RayPolicyWeights` through Ray's object store): the parameters and the buffers
+of the whole acting policy, so the observation statistics and the termination's training
+step (the incentive's schedule) travel with the networks.
+
+Each of Ray's remote collectors numbers its trajectories from 0, so the ``ray`` kind
+rewrites ``("collector", "traj_ids")`` to ``traj_id * workers + worker``
+(:class:`GlobalTrajIds`): hindsight relabelling groups rows into episodes by that id.
 """
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
+from torchrl.collectors.weight_update import WeightUpdaterBase
 from torchrl.data import Unbounded
 from torchrl.envs import EnvBase, TensorDictPrimer
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from torchrl_has import _keys
 
-COLLECTOR_KINDS = ("single", "multi_sync", "multi_async")
+COLLECTOR_KINDS = ("single", "multi_sync", "multi_async", "ray")
 
 
 def worker_seeds(seed: int, workers: int) -> list[int]:
@@ -78,6 +91,87 @@ class _WorkerEnv:
         return tag_worker(self.make_env(seed=self.seed), self.index)
 
 
+class GlobalTrajIds:
+    """A collector ``postproc``: makes trajectory ids unique across workers whose
+    collectors each count from 0, as ``traj_id * workers + worker``.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> batch = TensorDict({"worker": torch.tensor([[1], [1]]),
+        ...                     ("collector", "traj_ids"): torch.tensor([0, 2])}, [2])
+        >>> GlobalTrajIds(3)(batch)["collector", "traj_ids"].tolist()
+        [1, 7]
+    """
+
+    def __init__(self, workers: int) -> None:
+        self.workers = int(workers)
+
+    def __call__(self, batch):
+        traj = batch.get(_keys.TRAJ_IDS)
+        worker = batch.get(_keys.WORKER).reshape(traj.shape)
+        batch.set(_keys.TRAJ_IDS, traj * self.workers + worker)
+        return batch
+
+
+class RayPolicyWeights(WeightUpdaterBase):
+    """Sends the acting policy's weights to a ``RayCollector``'s remote collectors.
+
+    The weights (parameters and buffers, :meth:`TensorDict.from_module`) are copied into
+    Ray's object store once per update and applied by each remote collector's
+    ``update_policy_weights_``. The call is not waited for: Ray runs one caller's calls
+    to an actor in the order they were made, so the update lands before the next batch
+    that worker is asked for, and a worker that is mid-batch does not hold up the
+    learner (the training loop syncs every worker after each of its updates). An error
+    of an earlier update is raised at the next one.
+
+    TorchRL's default for ``RayCollector``, ``RayWeightSyncScheme``, sets up a Gloo
+    process group between the learner and the actors; on this project's machine its
+    first ``update_policy_weights_`` timed out (``DistStoreError`` after 60 s).
+
+    Args:
+        policy: the learner's acting policy (its weights are read at each update).
+    """
+
+    def __init__(self, policy: torch.nn.Module) -> None:
+        super().__init__()
+        self.weights = TensorDict.from_module(policy).data
+        self._pending: dict[int, object] = {}
+
+    def all_worker_ids(self) -> list[int]:
+        return list(range(len(self.collector.remote_collectors)))
+
+    def _get_server_weights(self):
+        import ray
+
+        self._raise_failed()
+        return ray.put(self.weights.clone())
+
+    def _maybe_map_weights(self, server_weights):
+        return server_weights
+
+    def _skip_update(self, worker_id: int) -> bool:
+        return False
+
+    def _sync_weights_with_worker(self, worker_id: int, server_weights) -> None:
+        remote = self.collector.remote_collectors[worker_id]
+        self._pending[worker_id] = remote.update_policy_weights_.remote(server_weights)
+
+    def _raise_failed(self) -> None:
+        import ray
+
+        refs = list(self._pending.values())
+        if refs:
+            done, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
+            for ref in done:
+                ray.get(ref)  # raises the remote error, if any
+
+    def wait(self) -> None:
+        """Blocks until every sent update has been applied (raises a remote error)."""
+        import ray
+
+        ray.get(list(self._pending.values()))
+
+
 def make_collector(
     kind: str,
     make_env: Callable[..., EnvBase],
@@ -87,9 +181,10 @@ def make_collector(
     seed: int,
     workers: int = 1,
     env: EnvBase | None = None,
+    ray_address: str | None = None,
 ):
-    """A TorchRL collector of ``kind`` (:data:`COLLECTOR_KINDS`) that runs forever
-    (``total_frames=-1``; the training loop counts).
+    """A TorchRL collector of ``kind`` (:data:`COLLECTOR_KINDS`) that runs until the
+    training loop stops it (``total_frames=-1``; Ray's: as many as an int holds).
 
     Args:
         make_env: ``make_env(seed=...)`` builds one worker's env (picklable for the
@@ -101,6 +196,9 @@ def make_collector(
         workers: worker processes (``single``: 1).
         env: ``single`` only: step this env instead of building one (its seed is the
             caller's).
+        ray_address: ``ray`` only: the Ray cluster to join (``"auto"``: this machine's;
+            ``None``: start a local one with a CPU per worker for the run, or use the
+            one this process is already connected to).
     """
     if kind not in COLLECTOR_KINDS:
         raise ValueError(f"collector kind must be one of {COLLECTOR_KINDS}, got {kind!r}")
@@ -117,7 +215,40 @@ def make_collector(
     )
     if kind == "multi_sync":
         return MultiSyncCollector(factories, policy, cat_results="stack", **common)
+    if kind == "ray":
+        return _ray_collector(factories, policy, frames_per_batch, ray_address)
     return MultiAsyncCollector(factories, policy, **common)
+
+
+def _ray_collector(factories, policy, frames_per_batch: int, address: str | None):
+    try:
+        import ray  # noqa: F401
+    except ImportError as err:
+        raise ImportError(
+            "collector kind 'ray' needs Ray: pip install 'torchrl_has[ray]'"
+        ) from err
+    from torchrl.collectors.distributed import RayCollector
+
+    workers = len(factories)
+    init = {"address": address, "include_dashboard": False}
+    if address is None:
+        # Ray's CPUs are logical: one per worker, so each actor is scheduled even where
+        # the machine has fewer cores than workers
+        init["num_cpus"] = max(workers, os.cpu_count() or 1)
+        # and its workers start at nice 15 unless told otherwise, below the learner
+        os.environ.setdefault("RAY_worker_niceness", "0")
+    return RayCollector(
+        factories,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=sys.maxsize,  # RayCollector stops at total_frames; -1 would stop at once
+        collector_class=Collector,
+        sync=False,
+        ray_init_config=init,
+        remote_configs={"num_cpus": 1, "num_gpus": 0},
+        weight_updater=RayPolicyWeights(policy),
+        postproc=GlobalTrajIds(workers),
+    )
 
 
 def as_rows(batch):

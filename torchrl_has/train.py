@@ -116,9 +116,12 @@ class TrainConfig:
         num_envs: envs stepped together by the collector (per worker).
         collector_kind: ``"single"`` (TorchRL's ``Collector``, in this process),
             ``"multi_sync"`` or ``"multi_async"`` (``MultiSyncCollector`` /
-            ``MultiAsyncCollector``, ``collector_workers`` processes; see
-            :mod:`torchrl_has.collectors`).
-        collector_workers: worker processes of the multi-process kinds (1 for ``single``).
+            ``MultiAsyncCollector``, ``collector_workers`` processes), or ``"ray"``
+            (``RayCollector``, ``collector_workers`` Ray actors); see
+            :mod:`torchrl_has.collectors`.
+        collector_workers: worker processes (actors) of the other kinds (1 for ``single``).
+        collector_ray_address: the Ray cluster of ``collector_kind="ray"`` (``"auto"``:
+            this machine's; ``None``: a local one for the run).
         warmup_frames: env steps collected before the first update.
         low_updates_per_frame: updates of the low level (flat SAC: of SAC) per env step.
         high_updates_per_frame, discriminator_updates_per_frame: the other HAS learners'.
@@ -144,6 +147,7 @@ class TrainConfig:
     num_envs: int = 1
     collector_kind: str = "single"
     collector_workers: int = 1
+    collector_ray_address: str | None = None
     warmup_frames: int = 1_000
     low_updates_per_frame: float = 0.5
     high_updates_per_frame: float = 0.25
@@ -175,8 +179,11 @@ class TrainConfig:
         check_choice("collector_kind", self.collector_kind, COLLECTOR_KINDS)
         if self.collector_kind == "single" and self.collector_workers != 1:
             raise ConfigError("collector_workers", self.collector_workers,
-                              "1 with collector_kind='single' (multi_sync or multi_async run "
-                              "worker processes)", related=("collector_kind",))
+                              "1 with collector_kind='single' (multi_sync, multi_async and ray "
+                              "run workers)", related=("collector_kind",))
+        if self.collector_ray_address is not None and self.collector_kind != "ray":
+            raise ConfigError("collector_ray_address", self.collector_ray_address,
+                              "null unless collector_kind='ray'", related=("collector_kind",))
         check_positive_int("warmup_frames", self.warmup_frames, minimum=0)
         check_positive_int("checkpoint_interval", self.checkpoint_interval, minimum=0)
         if self.action_repeat > 1 and self.algorithm != "sac":
@@ -398,6 +405,7 @@ class Trainer:
             seed=cfg.seed,
             workers=cfg.collector_workers,
             env=self.env if cfg.collector_kind == "single" else None,
+            ray_address=cfg.collector_ray_address,
         )
         read_keys = self.agent.sample_keys()
         self.buffers = {
@@ -479,7 +487,7 @@ class Trainer:
 
     @property
     def multi_process(self) -> bool:
-        """Whether the envs step in worker processes (``multi_sync``, ``multi_async``)."""
+        """Whether the envs step in worker processes (``multi_sync``, ``multi_async``, ``ray``)."""
         return self.cfg.collector_kind != "single"
 
     @property
