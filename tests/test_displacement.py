@@ -166,3 +166,52 @@ def test_displacement_statistics_come_from_the_collected_steps():
     agent.observe(td)
     disp = (td[_keys.STATE] - _origins_by_hand(td)).reshape(-1, td[_keys.STATE].shape[-1])
     torch.testing.assert_close(agent.displacement_norm.norm.mean, disp.mean(0))
+
+
+# --- the high level: the value of keeping an anchored option depends on how far it went ----
+def test_the_high_level_critic_reads_the_displacement_and_the_switch_scores_o_minus_kept():
+    agent, td = _anchored_rollout(steps=45, num_envs=2, eta=0.0)
+    critic = agent.high_loss.qvalue_network
+    assert _keys.OPTION_DISPLACEMENT_NORM in critic.in_keys
+    assert agent.high_loss.context_key == _keys.OPTION_DISPLACEMENT_NORM
+    assert agent.termination.context_key == _keys.OPTION_DISPLACEMENT_NORM
+    # what o- has gone, were it kept: the state minus the origin the env carried
+    torch.testing.assert_close(td[_keys.PREV_OPTION_DISPLACEMENT], td[_keys.STATE] - td[_keys.OPTION_ORIGIN])
+    decided = (td[_keys.IS_DECISION] & ~td[_keys.IS_INIT]).squeeze(-1)
+    rows = td[decided]
+    assert rows.numel() > 5
+    kept = agent.displacement_norm.norm(rows[_keys.PREV_OPTION_DISPLACEMENT])
+    obs = rows[_keys.OBSERVATION_NORM]
+    with torch.no_grad():
+        q_plus = agent.termination.q_value(obs, rows[_keys.OPTION_ESTIMATE], torch.zeros_like(kept))
+        q_prev = agent.termination.q_value(obs, rows[_keys.PREV_OPTION], kept)
+    beta = torch.sigmoid((q_plus - q_prev) / agent.termination.beta_temperature())
+    torch.testing.assert_close(rows[_keys.BETA], beta, atol=1e-5, rtol=1e-5)
+    # the kept option's displacement matters: scored as new, Q(s, o-) differs
+    with torch.no_grad():
+        as_new = agent.termination.q_value(obs, rows[_keys.PREV_OPTION], torch.zeros_like(kept))
+    assert (as_new - q_prev).abs().max() > 1e-4
+    # one set of statistics for both displacements, uncentred (a new option's 0 stays 0)
+    assert agent.prev_displacement_norm.norm is agent.displacement_norm.norm
+    assert (agent.displacement_norm.norm(torch.zeros(1, kept.shape[-1])) == 0).all()
+
+
+def test_high_level_transitions_carry_the_kept_displacement_at_the_next_decision():
+    agent, td = _anchored_rollout(steps=45, num_envs=2)
+    high = agent.transitions(td)["high"]
+    sampled = high.select(*[k for k in agent.sample_keys()["high"] if k in high.keys(True)])
+    out = agent.update_high(sampled.clone())
+    assert all(k in out for k in ("loss_actor", "loss_qvalue"))
+    agent.displacement(sampled)
+    origin = active_origin(high[_keys.STATE], high[_keys.OPTION_ORIGIN], high[_keys.OPTION],
+                           high[_keys.PREV_OPTION], high[_keys.IS_INIT])
+    # at s' (the segment's end) o_t, kept, has gone s' - its origin: what the env carries there
+    torch.testing.assert_close(sampled["next", _keys.OPTION_DISPLACEMENT], high["next", _keys.STATE] - origin)
+    torch.testing.assert_close(high["next", _keys.OPTION_ORIGIN], origin, rtol=0, atol=0)
+
+
+def test_anchored_skills_need_continuous_options():
+    from torchrl_has.settings import ConfigError
+
+    with pytest.raises(ConfigError, match="discriminator_input"):
+        HASConfig(option_dim=3, discrete=True, termination="learned", discriminator_input="displacement").validate()

@@ -34,8 +34,10 @@ def _batch() -> TensorDict:
     return TensorDict({
         _keys.OBSERVATION_NORM: torch.randn(B, OBS, generator=g), _keys.ACTION: u(B, ACT),
         _keys.OPTION: u(B, OPT), _keys.STATE_NORM: torch.randn(B, 5, generator=g),
+        _keys.OPTION_DISPLACEMENT_NORM: torch.randn(B, 5, generator=g),
         "next": {_keys.OBSERVATION_NORM: torch.randn(B, OBS, generator=g), _keys.OPTION: u(B, OPT),
                  _keys.STATE_NORM: torch.randn(B, 5, generator=g),
+                 _keys.OPTION_DISPLACEMENT_NORM: torch.randn(B, 5, generator=g),
                  _keys.REWARD: -torch.rand(B, 1, generator=g),
                  _keys.INTRINSIC_REWARD: torch.randn(B, 1, generator=g),
                  _keys.OPTION_END: torch.rand(B, 1, generator=g) < 0.3,
@@ -56,16 +58,19 @@ def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
 
 
 @pytest.mark.parametrize("level", ["low", "high"])
-@pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap"])
+@pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap", "anchored"])
 def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
     # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian;
     # "q_gap": the scale-free switch in the high level's target (its running scale is
     # set to the same state before each path takes its batch's gaps)
     # "default": the library's defaults (goal-free skills in a halved box, the scale-free
-    # switch); "unit_box": the low level acts in the whole [-1, 1] box (no affine map)
+    # switch); "unit_box": the low level acts in the whole [-1, 1] box (no affine map);
+    # "anchored": both critics read the option's displacement, the high level's set to 0
+    # where it scores a new option
     config = {"bounds": dict(low_level_action_scale=1.0), "unit_box": dict(low_level_action_scale=1.0),
-              "saturated": dict(low_level_action_scale=1.0), "q_gap": dict(beta_scale="q_gap")}.get(case, {})
+              "saturated": dict(low_level_action_scale=1.0), "q_gap": dict(beta_scale="q_gap"),
+              "anchored": dict(discriminator_input="displacement")}.get(case, {})
     agent = _agent(-2.0, 0.5, **config) if case == "bounds" else _agent(**config)
     loss = getattr(agent, f"{level}_loss")
     scale = getattr(loss, "gap_scale", None)

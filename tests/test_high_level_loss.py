@@ -545,3 +545,69 @@ def test_scale_free_target_divides_the_gap_by_the_running_scale():
     torch.testing.assert_close(v, v_hand, atol=1e-5, rtol=1e-5)
     assert scale.value().item() == pytest.approx(c.item(), abs=1e-6)
     assert (hand_value(td, o_plus, logp) - v_hand).abs().max() > 1e-3  # the scale changes beta
+
+
+# ------------------------------------------------------------------------------------------
+# anchored skills: the critic reads how far the activated option has gone
+# ------------------------------------------------------------------------------------------
+D = 2  # the displacement's size
+W_CT, B_CT = heads(4, 1.5, OBS + N + D)
+W_CO, B_CO = heads(5, 1.0, OBS + N + D)
+
+
+def make_context_loss() -> HighLevelSACLoss:
+    critic = TensorDictModule(CatLinear(OBS + N + D), in_keys=["observation_norm", "option", "disp"],
+                              out_keys=["state_action_value"])
+    loss = HighLevelSACLoss(make_actor(), critic, temperature=TAU, alpha_init=ALPHA, context_key="disp")
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=GAMMA)
+    set_heads(loss.qvalue_network_params, W_CO, B_CO)
+    set_heads(loss.target_qvalue_network_params, W_CT, B_CT)
+    return loss
+
+
+def context_batch() -> TensorDict:
+    td = make_batch()
+    g = torch.Generator().manual_seed(8)
+    td["disp"] = torch.randn(B, D, generator=g)
+    td["next", "disp"] = torch.randn(B, D, generator=g)
+    return td
+
+
+def test_the_target_scores_o_plus_as_new_and_o_t_as_kept_at_its_displacement():
+    loss, td = make_context_loss(), context_batch()
+    torch.manual_seed(11)
+    v = loss.next_state_value(td)
+    torch.manual_seed(11)
+    o_plus, logp = sample_tanh_normal(loss.actor_network, td["next", "observation_norm"])
+    s1, kept = td["next", "observation_norm"], td["next", "disp"]
+
+    def value(plus_context, prev_context):
+        q_plus = q_min(W_CT, B_CT, s1, o_plus, plus_context)
+        q_prev = q_min(W_CT, B_CT, s1, td["option"], prev_context)
+        beta = torch.sigmoid((q_plus - q_prev) / TAU)
+        return (1 - beta) * q_prev + beta * (q_plus - ALPHA * logp)
+
+    torch.testing.assert_close(v, value(torch.zeros_like(kept), kept), atol=1e-5, rtol=1e-5)
+    for wrong in (value(kept, kept), value(torch.zeros_like(kept), torch.zeros_like(kept))):
+        assert (wrong - v).abs().max() > 1e-2
+    # the regression target's critic input is the activated option's own displacement
+    out = loss(td.clone())
+    torch.manual_seed(0)
+    assert out["loss_qvalue"].requires_grad
+
+
+def test_the_actor_scores_its_sampled_option_as_new():
+    loss, td = make_context_loss(), context_batch()
+    torch.manual_seed(5)
+    loss_actor, _ = loss.actor_loss(td)
+    torch.manual_seed(5)
+    o_new, logp = sample_tanh_normal(loss.actor_network, td["observation_norm"])
+    obs = td["observation_norm"]
+    q = q_min(W_CO, B_CO, obs, o_new, torch.zeros(B, D))
+    torch.testing.assert_close(loss_actor, (ALPHA * logp - q).mean(), atol=1e-5, rtol=1e-5)
+    assert torch.equal(td["disp"], context_batch()["disp"])  # the batch is left as it was
+
+
+def test_a_context_key_the_critic_does_not_read_is_refused():
+    with pytest.raises(ValueError, match="not an input of the critic"):
+        HighLevelSACLoss(make_actor(), make_critic(), context_key="disp")

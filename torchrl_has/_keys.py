@@ -39,6 +39,9 @@ OPTION_LENGTH = "option_length"  # length of the current uninterrupted option ru
 OPTION_ORIGIN = "option_origin"
 OPTION_DISPLACEMENT = "option_displacement"
 OPTION_DISPLACEMENT_NORM = "option_displacement_norm"  # the same, standardised
+# s_t - the origin of o-: how far o- has gone, were it kept (the termination's Q(s, o-))
+PREV_OPTION_DISPLACEMENT = "prev_option_displacement"
+PREV_OPTION_DISPLACEMENT_NORM = "prev_option_displacement_norm"
 
 INTRINSIC_REWARD = "intrinsic_reward"  # Eq. 3
 OPTION_END = "option_end"  # low level: no bootstrap past this step (option over)

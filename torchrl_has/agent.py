@@ -155,6 +155,11 @@ class HASConfig:
                               "false unless discriminator_input='state_difference' with "
                               "continuous options (it makes the option 0 mean s' - s = 0)",
                               related=("discriminator_input", "discrete"))
+        if self.discriminator_input == "displacement" and self.discrete:
+            raise ConfigError("discriminator_input", "displacement",
+                              "one of the other forms with discrete=True: the value of a kept "
+                              "anchored option needs a critic of (s, o, displacement), which "
+                              "HAS-CO's Q(s, .) is not", related=("discrete",))
         if self.low_level_alpha is not None:
             check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
         check_range("low_level_action_scale", self.low_level_action_scale, 0, 1, low_open=True)
@@ -232,6 +237,23 @@ class HASAgent(OptimizersMixin, nn.Module):
             ObservationNorm(state_dim, in_key=_keys.STATE, out_key=_keys.STATE_NORM) if goal_free else None
         )
         low_obs_key, low_obs_dim = (_keys.STATE_NORM, state_dim) if goal_free else (_keys.OBSERVATION_NORM, obs_dim)
+        # anchored skills: both levels' critics and the low level's actor also read how far
+        # the option has gone (the standardised displacement since its start; uncentred, so
+        # a fresh option's 0 stays 0); o-'s, were it kept, for the termination
+        self.displacement = OptionDisplacement() if self.anchored else None
+        self.prev_displacement = OptionDisplacement(of="previous") if self.anchored else None
+        self.displacement_norm = self.prev_displacement_norm = None
+        if self.anchored:
+            self.displacement_norm = ObservationNorm(
+                state_dim, in_key=_keys.OPTION_DISPLACEMENT, out_key=_keys.OPTION_DISPLACEMENT_NORM, center=False
+            )
+            self.prev_displacement_norm = ObservationNorm(
+                state_dim, in_key=_keys.PREV_OPTION_DISPLACEMENT,
+                out_key=_keys.PREV_OPTION_DISPLACEMENT_NORM, center=False,
+            )
+            self.prev_displacement_norm.norm = self.displacement_norm.norm  # one set of statistics
+        context = [_keys.OPTION_DISPLACEMENT_NORM] if self.anchored else []
+        context_dim = state_dim if self.anchored else 0
         self.option_policy = make_option_policy(obs_dim, n, discrete=config.discrete, hidden=hidden)
         termination_kwargs = dict(
             eta=config.eta,
@@ -262,7 +284,9 @@ class HASAgent(OptimizersMixin, nn.Module):
         else:
             self.high_loss = HighLevelSACLoss(
                 self.option_policy,
-                make_critic(obs_dim, n, hidden=hidden, input_key=_keys.OPTION),
+                make_critic(obs_dim, n, hidden=hidden, input_key=_keys.OPTION,
+                            extra_keys=context, extra_dim=context_dim),
+                context_key=context[0] if context else None,
                 temperature=config.beta_temperature,
                 gap_scale=(
                     GapScale() if config.beta_scale == "q_gap" and config.termination == "adaptive" else None
@@ -275,15 +299,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
 
         low_spec = scaled_box(action_spec, config.low_level_action_scale)
-        # anchored skills: the low level also reads the standardised displacement since
-        # the option's start (its reward depends on it)
-        self.displacement = OptionDisplacement() if self.anchored else None
-        self.displacement_norm = (
-            ObservationNorm(state_dim, in_key=_keys.OPTION_DISPLACEMENT, out_key=_keys.OPTION_DISPLACEMENT_NORM)
-            if self.anchored else None
-        )
-        low_extra = [_keys.OPTION_DISPLACEMENT_NORM] if self.anchored else []
-        low_extra_dim = state_dim if self.anchored else 0
+        low_extra, low_extra_dim = context, context_dim  # the low level's reward depends on it
         self.intra_policy = make_intra_option_policy(
             low_obs_dim, n, low_spec, hidden=hidden, obs_key=low_obs_key,
             extra_keys=low_extra, extra_dim=low_extra_dim,
@@ -318,8 +334,8 @@ class HASAgent(OptimizersMixin, nn.Module):
         _ = self.high_loss.target_entropy, self.low_loss.target_entropy
         self.builder = TransitionBuilder(config.k, segment_goals=segment_goals)
         self.policy = TensorDictSequential(
-            *self._norms(), DecisionGate(self.option_policy), self.termination,
-            *self._displacement_modules(), self.intra_policy,
+            *self._norms(), *self._displacement_modules("previous"), DecisionGate(self.option_policy),
+            self.termination, *self._displacement_modules("active"), self.intra_policy,
         )
         updater = ForeachSoftUpdate if fast_losses else SoftUpdate
         self.target_updaters = {
@@ -347,8 +363,12 @@ class HASAgent(OptimizersMixin, nn.Module):
         option's origin (``OptionScheduler(..., origin_key="state")``)."""
         return self.config.discriminator_input == "displacement"
 
-    def _displacement_modules(self) -> list:
-        return [] if self.displacement is None else [self.displacement, self.displacement_norm]
+    def _displacement_modules(self, of: str) -> list:
+        if self.displacement is None:
+            return []
+        if of == "previous":
+            return [self.prev_displacement, self.prev_displacement_norm]
+        return [self.displacement, self.displacement_norm]
 
     # --- data statistics --------------------------------------------------------------------
     def observe(self, batch: TensorDictBase) -> None:
@@ -385,6 +405,8 @@ class HASAgent(OptimizersMixin, nn.Module):
         if self.displacement is not None:
             low += [*self.displacement.in_keys, ("next", _keys.STATE)]
         high = list(self.high_loss.in_keys)
+        if self.displacement is not None:
+            high += [*self.displacement.in_keys, ("next", _keys.STATE)]
         if self.termination_loss is not None:
             high += self.termination_loss.in_keys
         return {"low": list(dict.fromkeys([*raw_inputs(self._low_norm()), *low])),
@@ -437,6 +459,9 @@ class HASAgent(OptimizersMixin, nn.Module):
     def update_high(self, batch: TensorDictBase) -> dict[str, float]:
         """One SAC step of pi_O and Q with the Eq. 6 target (and HAS-CO's termination)."""
         self.obs_norm(batch)
+        if self.displacement is not None:
+            # d_t of o_t at s_t, and d' of o_t kept at s' (the segment's end)
+            self.displacement_norm(self.displacement(batch))
         out = self._high_forward(batch)
         self._step("high", out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
         self.target_updaters["high"].step()

@@ -18,8 +18,14 @@ The origin is part of the option state, so the env carries it: the
 
 :class:`OptionDisplacement` computes it for the acting policy (after the termination,
 before the intra-option policy, which reads it so that its reward stays Markov) and for
-sampled low-level transitions, whose next state carries the same option:
-displacement' = s_{t+1} - origin_t.
+sampled transitions, whose next state carries the same option:
+displacement' = s' - origin_t.
+
+The value of keeping an option depends on how far it has gone, so the high-level critic
+reads the displacement too: Q(s, o, d), with d = 0 for a fresh option. At a decision the
+termination compares Q(s, o+, 0) with Q(s, o-, s - option_origin), the displacement o-
+has if it is kept: ``OptionDisplacement(of="previous")`` writes that, before the
+termination.
 """
 
 from __future__ import annotations
@@ -59,11 +65,18 @@ class OptionDisplacement(TensorDictModuleBase):
     """Writes ``"option_displacement"`` = s_t - s_start of the active option.
 
     Where the tensordict holds ``("next", state)`` (a transition), it writes
-    ``("next", "option_displacement")`` = s_{t+1} - s_start too: the next step of the same
-    option, where the low level bootstraps.
+    ``("next", "option_displacement")`` = s' - s_start too: the next state of the same
+    option, where the low level bootstraps (and, on a high-level transition, how far the
+    kept option has gone at the next decision).
+
+    Args:
+        of: ``"active"`` (default): the displacement of the option active at this step
+            (after the termination); ``"previous"``: ``"prev_option_displacement"`` =
+            s_t - ``option_origin``, how far o- has gone were it kept (before the
+            termination, which evaluates keeping it).
 
     Keys are renamed with :meth:`set_keys` (``state``, ``origin``, ``option``,
-    ``prev_option``, ``is_init``, ``displacement``).
+    ``prev_option``, ``is_init``, ``displacement``, ``prev_displacement``).
 
     Example:
         >>> import torch
@@ -85,16 +98,24 @@ class OptionDisplacement(TensorDictModuleBase):
         prev_option: NestedKey = _keys.PREV_OPTION
         is_init: NestedKey = _keys.IS_INIT
         displacement: NestedKey = _keys.OPTION_DISPLACEMENT
+        prev_displacement: NestedKey = _keys.PREV_OPTION_DISPLACEMENT
 
-    def __init__(self) -> None:
+    def __init__(self, of: str = "active") -> None:
         super().__init__()
+        if of not in ("active", "previous"):
+            raise ValueError(f"of must be 'active' or 'previous', got {of!r}")
+        self.of = of
         self.tensor_keys = self._AcceptedKeys()
         self._set_io_keys()
 
     def _set_io_keys(self) -> None:
         k = self.tensor_keys
-        self.in_keys = [k.state, k.origin, k.option, k.prev_option, k.is_init]
-        self.out_keys = [k.displacement]
+        if self.of == "previous":
+            self.in_keys = [k.state, k.origin]
+            self.out_keys = [k.prev_displacement]
+        else:
+            self.in_keys = [k.state, k.origin, k.option, k.prev_option, k.is_init]
+            self.out_keys = [k.displacement]
 
     def set_keys(self, **kwargs: NestedKey) -> OptionDisplacement:
         """Renames tensordict keys, e.g. ``set_keys(state="obs")``."""
@@ -112,15 +133,24 @@ class OptionDisplacement(TensorDictModuleBase):
                 "carries the origin when built with origin_key: OptionScheduler(..., "
                 "origin_key='state'))"
             )
+        if self.of == "previous":
+            return values[1].to(values[0].dtype)
         return active_origin(*values)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         k = self.tensor_keys
         origin = self.origin(tensordict)
-        tensordict.set(k.displacement, tensordict.get(k.state) - origin)
+        out = self.out_keys[0]
+        tensordict.set(out, tensordict.get(k.state) - origin)
         nxt = tensordict.get("next", None)
-        if nxt is not None:
-            next_state = nxt.get(k.state, None)
-            if next_state is not None:
-                nxt.set(k.displacement, next_state - origin)
+        if nxt is None:
+            return tensordict
+        next_state = nxt.get(k.state, None)
+        if next_state is None:
+            return tensordict
+        if self.of == "active":
+            nxt.set(out, next_state - origin)
+        elif k.origin in nxt.keys(True):
+            # o- at the next step is this step's option, with the origin the env carried
+            nxt.set(out, next_state - nxt.get(k.origin).to(next_state.dtype))
         return tensordict

@@ -88,6 +88,7 @@ class ObservationNorm(TensorDictModuleBase):
         in_key: the raw observation key.
         out_key: where the standardised observation is written.
         clip: clip of the standardised values.
+        center: subtract the running mean (``False``: only divide by the std, so 0 stays 0).
 
     Example:
         >>> from tensordict import TensorDict
@@ -104,11 +105,13 @@ class ObservationNorm(TensorDictModuleBase):
         in_key: NestedKey = _keys.OBSERVATION,
         out_key: NestedKey = _keys.OBSERVATION_NORM,
         clip: float = 5.0,
+        *,
+        center: bool = True,
     ) -> None:
         super().__init__()
         self.in_keys = [in_key]
         self.out_keys = [out_key]
-        self.norm = RunningNorm(obs_dim, clip=clip)
+        self.norm = RunningNorm(obs_dim, clip=clip, center=center)
 
     def update(self, tensordict: TensorDictBase) -> None:
         """Adds the raw observations of a collected batch to the statistics."""

@@ -157,6 +157,11 @@ class HASTermination(TensorDictModuleBase):
             :meth:`from_loss` takes the loss's own, so acting and the Eq. 6 target agree.
         eval_switch: how evaluation (a deterministic exploration type) switches:
             ``"sample"`` from beta (default), or ``"greedy"``: iff beta > 0.5.
+        context_key: a critic input that says how far the scored option has gone
+            (anchored skills; see :class:`~torchrl_has.objectives.HighLevelSACLoss`):
+            Q(s, o+) is scored with it at 0, Q(s, o-) with ``prev_context_key``'s value,
+            how far o- has gone were it kept. :meth:`from_loss` takes the loss's.
+        prev_context_key: where the acting tensordict holds that value for o-.
 
     The global env-step count t is a buffer (``training_step``), set by the training loop
     with :meth:`set_training_step`; being a buffer, collectors' weight syncing carries it.
@@ -187,6 +192,7 @@ class HASTermination(TensorDictModuleBase):
         beta: NestedKey = _keys.BETA
         critic_option: NestedKey = _keys.OPTION  # the option key the critic reads
         state_action_value: NestedKey = "state_action_value"
+        prev_context: NestedKey = _keys.PREV_OPTION_DISPLACEMENT_NORM
 
     def __init__(
         self,
@@ -202,6 +208,8 @@ class HASTermination(TensorDictModuleBase):
         temperature: float = 1.0,
         gap_scale: GapScale | None = None,
         eval_switch: str = "sample",
+        context_key: NestedKey | None = None,
+        prev_context_key: NestedKey = _keys.PREV_OPTION_DISPLACEMENT_NORM,
     ) -> None:
         super().__init__()
         if mode not in MODES:
@@ -239,13 +247,18 @@ class HASTermination(TensorDictModuleBase):
             self.critic = critic
             self.critic_params = None
         self.termination_network = termination_network
+        self.context_key = context_key
+        if context_key is not None and (critic is None or context_key not in critic.in_keys):
+            raise ValueError(f"context_key {context_key!r} must be an input of the critic")
         self.tensor_keys = self._AcceptedKeys()
+        self.tensor_keys.prev_context = prev_context_key
         self._set_io_keys()
 
     @classmethod
     def from_loss(cls, loss, mode: str = "adaptive", **kwargs) -> HASTermination:
         """Builds the termination on the online twin critics of a high-level SAC loss."""
         kwargs.setdefault("gap_scale", getattr(loss, "gap_scale", None))
+        kwargs.setdefault("context_key", getattr(loss, "context_key", None))
         return cls(
             mode,
             critic=loss.qvalue_network,
@@ -262,6 +275,8 @@ class HASTermination(TensorDictModuleBase):
     def _set_io_keys(self) -> None:
         k = self.tensor_keys
         self.in_keys = [k.observation, k.option_estimate, k.prev_option, k.is_decision, k.is_init]
+        if self.context_key is not None:
+            self.in_keys.append(k.prev_context)
         self.out_keys = [k.option, k.switch, k.beta]
 
     def set_keys(self, **kwargs: NestedKey) -> HASTermination:
@@ -288,7 +303,8 @@ class HASTermination(TensorDictModuleBase):
         over ``cat(observation, option)``, for one batched pass; else ``None`` (vmap)."""
         k = self.tensor_keys
         critic = self.critic
-        if self.critic_params is None or list(critic.in_keys) != [k.observation, k.critic_option]:
+        inputs = [k.observation, k.critic_option] + ([self.context_key] if self.context_key is not None else [])
+        if self.critic_params is None or list(critic.in_keys) != inputs:
             return None
         if not is_relu_mlp(getattr(critic, "module", None)):
             return None
@@ -298,16 +314,20 @@ class HASTermination(TensorDictModuleBase):
             self.__dict__["_layers_of"] = self.critic_params  # not a submodule: no state_dict entry
         return self._layers_cache
 
-    def q_value(self, observation: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
-        """min over heads of Q(s, o), shape [..., 1]."""
+    def q_value(self, observation: torch.Tensor, option: torch.Tensor,
+                context: torch.Tensor | None = None) -> torch.Tensor:
+        """min over heads of Q(s, o) (Q(s, o, context) with a ``context_key``), shape [..., 1]."""
         k = self.tensor_keys
+        if (context is None) != (self.context_key is None):
+            raise ValueError("q_value takes a context exactly when the termination has a context_key")
         layers = self._stacked_layers()
         if layers is not None:
-            return stacked_mlp(layers, torch.cat([observation, option], -1)).min(0)[0]
-        td = TensorDict(
-            {k.observation: observation, k.critic_option: option},
-            batch_size=observation.shape[:-1],
-        )
+            parts = [observation, option] + ([context] if context is not None else [])
+            return stacked_mlp(layers, torch.cat(parts, -1)).min(0)[0]
+        values = {k.observation: observation, k.critic_option: option}
+        if context is not None:
+            values[self.context_key] = context
+        td = TensorDict(values, batch_size=observation.shape[:-1])
         return call_heads(self.critic, self.critic_params, td).get(k.state_action_value).min(0)[0]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -317,7 +337,7 @@ class HASTermination(TensorDictModuleBase):
         if missing:
             hint = " (add torchrl.envs.InitTracker() to the env)" if k.is_init in missing else ""
             raise KeyError(f"HASTermination needs keys {missing} in the tensordict{hint}")
-        _, estimate, prev, is_decision, is_init = values
+        _, estimate, prev, is_decision, is_init = values[:5]
         if not (is_decision.any() or is_init.any()):
             # no row decides: every row keeps o- with beta 0 (2 steps in 3 with k = 3);
             # what the general path below gives, without its ops or its random draw
@@ -337,8 +357,13 @@ class HASTermination(TensorDictModuleBase):
                     beta = torch.zeros_like(is_decision, dtype=prev.dtype)
                 else:
                     obs = tensordict.get(k.observation)
+                    context = None
+                    if self.context_key is not None:
+                        # o+ starts here (0); o- has gone as far as it has
+                        kept = tensordict.get(k.prev_context).to(obs.dtype)
+                        context = torch.stack([torch.zeros_like(kept), kept])
                     # Q(s, o+) and Q(s, o-) in one pass over both heads
-                    q = self.q_value(torch.stack([obs, obs]), torch.stack([estimate, prev]))
+                    q = self.q_value(torch.stack([obs, obs]), torch.stack([estimate, prev]), context)
                     beta = switch_probability(q[0], q[1], self.beta_temperature())
                     if not evaluating and self.eta > 0:
                         beta = (beta + self.incentive()).clamp(0.0, 1.0)

@@ -70,6 +70,9 @@ class FastSACLoss:
         self.actor_keys = list(loss.actor_network.in_keys)
         self.critic_keys = list(loss.qvalue_network.in_keys)
         self.action_slot = self.critic_keys.index(self.action_key)
+        context = getattr(loss, "context_key", None)
+        # the high level's context input: 0 wherever the critic scores a new option
+        self.context_slot = None if context is None else self.critic_keys.index(context)
         head = loss.actor_network.module[0]
         self.actor_net = head.module  # its parameters are the loss's actor parameters
         dist_module = loss.actor_network.module[-1]
@@ -125,10 +128,13 @@ class FastSACLoss:
             raise ValueError("FastSACLoss reads critics of Linear layers (weight and bias) only")
         return layers
 
-    def _critic_input(self, td: TensorDictBase, prefix: tuple, action: torch.Tensor | None = None) -> torch.Tensor:
+    def _critic_input(self, td: TensorDictBase, prefix: tuple, action: torch.Tensor | None = None,
+                      *, fresh: bool = False) -> torch.Tensor:
         parts = self._get(td, prefix, self.critic_keys)
         if action is not None:
             parts[self.action_slot] = action
+        if fresh and self.context_slot is not None:
+            parts[self.context_slot] = torch.zeros_like(parts[self.context_slot])
         return torch.cat(parts, -1)
 
     def _get(self, td: TensorDictBase, prefix: tuple, keys) -> list[torch.Tensor]:
@@ -149,7 +155,7 @@ class FastSACLoss:
             next_log_prob = next_log_prob.unsqueeze(-1)
             if self.high:
                 # Eq. 6: Q'(s', o+) and Q'(s', o_t), one pass
-                x_plus = self._critic_input(td, nxt, next_action)
+                x_plus = self._critic_input(td, nxt, next_action, fresh=True)
                 x_prev = self._critic_input(td, nxt, td.get(self.action_key))
                 q = stacked_mlp(target_layers, torch.cat([x_plus, x_prev], 0)).min(0)[0]
                 q_plus, q_prev = q.chunk(2, 0)
@@ -173,7 +179,7 @@ class FastSACLoss:
 
         action, log_prob = self._sample(self._get(td, (), self.actor_keys))
         detached = [(w.detach(), b.detach()) for w, b in online]
-        q_new = stacked_mlp(detached, self._critic_input(td, (), action)).min(0)[0].squeeze(-1)
+        q_new = stacked_mlp(detached, self._critic_input(td, (), action, fresh=True)).min(0)[0].squeeze(-1)
         loss_actor = (alpha * log_prob - q_new).mean()
         loss_alpha = (-loss.log_alpha * (log_prob.detach() + loss.target_entropy)).mean()
         return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,

@@ -10,6 +10,10 @@ reward R_t (Eq. 2), and bootstraps with
 with Q' the target critics (min over twin heads) and beta of Eq. 4 without the
 interruption incentive (an exploration device, not part of the value). o_t is the option
 that is the previous option at s'. The entropy bonus applies where a new option is taken.
+
+With anchored skills the critic also reads how far the option has gone, Q(s, o, d)
+(``context_key``): d_t for the activated option at s_t (0 where it starts), d' for o_t
+kept at s', and 0 for a fresh option: o+ in the target and the actor's sampled option.
 """
 
 from __future__ import annotations
@@ -47,6 +51,10 @@ class HighLevelSACLoss(SACLoss):
         gap_scale: a :class:`~torchrl_has.modules.GapScale` for the scale-free beta =
             sigmoid(gap / (tau c)); each target computation first merges its batch's gaps
             |Q'(s',o+) - Q'(s',o_t)| into it. ``None``: beta = sigmoid(gap / tau).
+        context_key: a critic input that says how far the activated option has gone
+            (anchored skills: its standardised displacement), 0 for a fresh option. The
+            batch carries it for o_t at s_t and, under ``"next"``, for o_t kept at s';
+            the loss sets it to 0 wherever the critic scores a new option.
         **kwargs: passed to ``SACLoss`` (``num_qvalue_nets``, ``target_entropy``,
             ``alpha_init``, ``action_spec``, ...).
 
@@ -84,10 +92,14 @@ class HighLevelSACLoss(SACLoss):
         *,
         temperature: float = 1.0,
         gap_scale: GapScale | None = None,
+        context_key: NestedKey | None = None,
         **kwargs,
     ):
         if not temperature > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
+        if context_key is not None and context_key not in qvalue_network.in_keys:
+            raise ValueError(f"context_key {context_key!r} is not an input of the critic "
+                             f"({list(qvalue_network.in_keys)})")
         kwargs.setdefault("delay_qvalue", True)
         if kwargs.get("target_entropy", "auto") == "auto" and "action_spec" not in kwargs:
             # SAC's "auto" (-dim) from the actor's own spec: the loss's action key is the
@@ -97,6 +109,7 @@ class HighLevelSACLoss(SACLoss):
         super().__init__(actor_network, qvalue_network, **kwargs)
         self.temperature = float(temperature)
         self.gap_scale = gap_scale
+        self.context_key = context_key
         # SACLoss takes the action key from the actor's sample key (o+); the critic is
         # trained on, and the actor loss evaluates it under, the activated option's key.
         self.set_keys(action=self.default_keys.action)
@@ -112,16 +125,30 @@ class HighLevelSACLoss(SACLoss):
                 dist = self.actor_network.get_dist(next_td)
                 o_plus, log_prob = compute_rsample_log_prob(dist)
             q_in = next_td.select(*self.qvalue_network.in_keys, strict=False)
+            kept = q_in.copy()
             q_in.set(keys.action, o_plus)
+            self._fresh(q_in)
             q_plus = call_heads(self.qvalue_network, self.target_qvalue_network_params, q_in)
             q_plus = q_plus.get(keys.state_action_value).min(0)[0]
-            q_in = q_in.copy()
+            q_in = kept
             q_in.set(keys.action, tensordict.get(keys.action))
             q_prev = call_heads(self.qvalue_network, self.target_qvalue_network_params, q_in)
             q_prev = q_prev.get(keys.state_action_value).min(0)[0]
             beta = self.target_switch_probability(q_plus, q_prev)
             log_prob = log_prob.reshape(q_plus.shape)
             return (1 - beta) * q_prev + beta * (q_plus - self._alpha * log_prob)
+
+    def _fresh(self, td: TensorDictBase) -> TensorDictBase:
+        """Sets the context to that of a new option (0), in place."""
+        if self.context_key is not None:
+            td.set(self.context_key, torch.zeros_like(td.get(self.context_key)))
+        return td
+
+    def actor_loss(self, tensordict: TensorDictBase):
+        """SAC's actor loss; the critic scores the sampled option as a new one."""
+        if self.context_key is not None:
+            tensordict = self._fresh(tensordict.copy())
+        return super().actor_loss(tensordict)
 
     def target_switch_probability(self, q_plus: torch.Tensor, q_prev: torch.Tensor) -> torch.Tensor:
         """beta of Eq. 4 in the target (no incentive); a gap scale first takes these gaps."""
