@@ -144,3 +144,8 @@ def test_a_batched_envs_action_spec_gives_one_envs_box_and_target_entropy():
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             action = agent.policy(td)[_keys.ACTION]
     torch.testing.assert_close(action, torch.full_like(action, 1.0), atol=1e-4, rtol=0)  # 0.5 x 2
+
+
+def test_only_adaptive_scheduling_keeps_options_in_the_high_level_target():
+    assert _agent().high_loss.keeps_options
+    assert not _agent(termination="always", beta_scale="none").high_loss.keeps_options

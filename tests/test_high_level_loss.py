@@ -611,3 +611,15 @@ def test_the_actor_scores_its_sampled_option_as_new():
 def test_a_context_key_the_critic_does_not_read_is_refused():
     with pytest.raises(ValueError, match="not an input of the critic"):
         HighLevelSACLoss(make_actor(), make_critic(), context_key="disp")
+
+
+def test_static_scheduling_bootstraps_with_the_new_option_only():
+    loss, td = make_loss(keeps_options=False), make_batch()
+    torch.manual_seed(11)
+    v = loss.next_state_value(td)
+    torch.manual_seed(11)
+    o_plus, logp = sample_tanh_normal(loss.actor_network, td["next", "observation_norm"])
+    q_plus = q_min(W_TG, B_TG, td["next", "observation_norm"], o_plus)
+    torch.testing.assert_close(v, q_plus - ALPHA * logp, atol=1e-5, rtol=1e-5)
+    torch.manual_seed(11)
+    assert (make_loss().next_state_value(td) - v).abs().max() > 1e-2  # adaptive keeps some

@@ -287,6 +287,8 @@ class HASAgent(OptimizersMixin, nn.Module):
                 make_critic(obs_dim, n, hidden=hidden, input_key=_keys.OPTION,
                             extra_keys=context, extra_dim=context_dim),
                 context_key=context[0] if context else None,
+                # static scheduling never keeps an option at a decision: its V(s') is o+'s
+                keeps_options=config.termination == "adaptive",
                 temperature=config.beta_temperature,
                 gap_scale=(
                     GapScale() if config.beta_scale == "q_gap" and config.termination == "adaptive" else None

@@ -51,6 +51,9 @@ class HighLevelSACLoss(SACLoss):
         gap_scale: a :class:`~torchrl_has.modules.GapScale` for the scale-free beta =
             sigmoid(gap / (tau c)); each target computation first merges its batch's gaps
             |Q'(s',o+) - Q'(s',o_t)| into it. ``None``: beta = sigmoid(gap / tau).
+        keeps_options: ``False`` where the acting termination switches at every decision
+            (static scheduling, ``termination="always"``): beta is then 1 at s', and
+            V(s') = E[Q'(s', o+) - alpha log pi_O(o+|s')], the value of the policy that acts.
         context_key: a critic input that says how far the activated option has gone
             (anchored skills: its standardised displacement), 0 for a fresh option. The
             batch carries it for o_t at s_t and, under ``"next"``, for o_t kept at s';
@@ -93,6 +96,7 @@ class HighLevelSACLoss(SACLoss):
         temperature: float = 1.0,
         gap_scale: GapScale | None = None,
         context_key: NestedKey | None = None,
+        keeps_options: bool = True,
         **kwargs,
     ):
         if not temperature > 0:
@@ -110,6 +114,7 @@ class HighLevelSACLoss(SACLoss):
         self.temperature = float(temperature)
         self.gap_scale = gap_scale
         self.context_key = context_key
+        self.keeps_options = bool(keeps_options)
         # SACLoss takes the action key from the actor's sample key (o+); the critic is
         # trained on, and the actor loss evaluates it under, the activated option's key.
         self.set_keys(action=self.default_keys.action)
@@ -151,7 +156,10 @@ class HighLevelSACLoss(SACLoss):
         return super().actor_loss(tensordict)
 
     def target_switch_probability(self, q_plus: torch.Tensor, q_prev: torch.Tensor) -> torch.Tensor:
-        """beta of Eq. 4 in the target (no incentive); a gap scale first takes these gaps."""
+        """beta of Eq. 4 in the target (no incentive); a gap scale first takes these gaps.
+        1 where the acting policy never keeps an option (``keeps_options=False``)."""
+        if not self.keeps_options:
+            return torch.ones_like(q_plus)
         if self.gap_scale is None:
             return switch_probability(q_plus, q_prev, self.temperature)
         self.gap_scale.update(q_plus - q_prev)
