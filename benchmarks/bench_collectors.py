@@ -102,8 +102,11 @@ def main() -> None:
     args = parser.parse_args()
     collect_cases, loop_cases = COLLECT_CASES, LOOP_CASES
     if args.ray:
+        import os
+
         import ray
 
+        os.environ.setdefault("RAY_worker_niceness", "0")  # Ray's default 15 would starve the actors
         ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False)
         collect_cases += (("ray", 1), ("ray", 2))
         loop_cases += (("ray", 2),)

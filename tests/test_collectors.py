@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 
 import pytest
 import torch
@@ -169,6 +170,7 @@ def test_a_seeded_multi_sync_run_collects_the_same_data_twice():
 @pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray")
+    os.environ.setdefault("RAY_worker_niceness", "0")  # actors at Ray's nice 15 crawl beside other work
     ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False,
              log_to_driver=False)
     try:
