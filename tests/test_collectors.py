@@ -179,7 +179,6 @@ def local_ray():
         ray.shutdown()
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("sync", [True, False], ids=["synced", "control-not-synced"])
 def test_ray_workers_act_with_the_weights_norms_and_step_sent_to_them(local_ray, sync):
     env = make_has_env("PointMass", AGENT, seed=0, num_envs=1)
@@ -219,7 +218,6 @@ def test_ray_workers_act_with_the_weights_norms_and_step_sent_to_them(local_ray,
     assert local_ray.is_initialized()  # the collector used the cluster it found, and left it up
 
 
-@pytest.mark.slow
 def test_training_with_ray_actors(local_ray):
     cfg = dataclasses.replace(TINY, collector_kind="ray", collector_workers=2)
     trainer = Trainer(cfg)
@@ -237,3 +235,22 @@ def test_training_with_ray_actors(local_ray):
     traj, worker = low[_keys.TRAJ_IDS].reshape(-1), low[_keys.WORKER].reshape(-1)
     for t in traj.unique():
         assert worker[traj == t].unique().numel() == 1
+
+
+def test_a_ray_run_resumes_from_its_checkpoint(local_ray, tmp_path):
+    cfg = dataclasses.replace(TINY, collector_kind="ray", collector_workers=2, total_frames=60)
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        trainer.run()
+        stored, updates = len(trainer.buffers["low"]), dict(trainer.n_updates)
+    finally:
+        trainer.close()
+    resumed = Trainer.resume(tmp_path, total_frames=120)
+    try:
+        assert resumed.frames == 60 and len(resumed.buffers["low"]) == stored
+        assert resumed.n_updates == updates
+        result = resumed.run()
+    finally:
+        resumed.close()
+    assert result["final"]["frames"] == 120
+    assert 120 - 2 * 2 <= len(resumed.buffers["low"]) <= 120
