@@ -46,6 +46,7 @@ KEYS = {
     "scheduler.beta_temperature": "agent.beta_temperature",
     "scheduler.beta_scale": "agent.beta_scale",
     "scheduler.xi": "agent.xi",
+    "scheduler.max_option_length": "agent.max_option_length",
     "eval.switch": "agent.eval_switch",
     "discriminator.input": "agent.discriminator_input",
     "discriminator.learn_std": "agent.discriminator_learn_std",

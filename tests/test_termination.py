@@ -645,3 +645,27 @@ def test_greedy_evaluation_switch_is_beta_above_one_half():
         assert 0 < int(default(step_td(64, estimate=(0.2, 0.0), prev=(0.0, 0.0)))["switch"].sum()) < 64
     with pytest.raises(ValueError, match="eval_switch"):
         HASTermination(critic=linear_critic(GAP_CRITIC_W), eval_switch="max", total_steps=100)
+
+
+def test_the_option_length_cap_forces_a_switch_where_o_minus_ran_long_enough():
+    import torch
+    from tensordict import TensorDict
+
+    from torchrl_has.modules.intra_option import make_critic as _critic
+    from torchrl_has.modules.termination import HASTermination as _Term
+
+    torch.manual_seed(0)
+    term = _Term("adaptive", critic=_critic(4, 3, input_key="option"), total_steps=1000, eta=0.0,
+                 max_option_length=6)
+    n = 400
+    td = TensorDict({
+        "observation_norm": torch.randn(n, 4), "option_estimate": torch.rand(n, 3),
+        "prev_option": torch.rand(n, 3), "is_decision": torch.ones(n, 1, dtype=torch.bool),
+        "is_init": torch.zeros(n, 1, dtype=torch.bool),
+        "option_length": torch.tensor([3, 6, 9, 5]).repeat(n // 4).unsqueeze(-1)}, [n])
+    out = term(td)
+    long_enough = (td["option_length"] >= 6).squeeze(-1)
+    assert (out["beta"][long_enough] == 1).all() and out["switch"][long_enough].all()
+    assert (out["beta"][~long_enough] < 1).all() and not out["switch"][~long_enough].all()
+    assert "option_length" in term.in_keys
+    assert "option_length" not in _Term("adaptive", critic=_critic(4, 3, input_key="option")).in_keys

@@ -162,6 +162,9 @@ class HASTermination(TensorDictModuleBase):
             Q(s, o+) is scored with it at 0, Q(s, o-) with ``prev_context_key``'s value,
             how far o- has gone were it kept. :meth:`from_loss` takes the loss's.
         prev_context_key: where the acting tensordict holds that value for o-.
+        max_option_length: ``None``: no cap; an integer L: ``"adaptive"`` switches for
+            sure at a decision where o- has run L steps or more (the scheduler's
+            ``option_length``), in training and evaluation.
 
     The global env-step count t is a buffer (``training_step``), set by the training loop
     with :meth:`set_training_step`; being a buffer, collectors' weight syncing carries it.
@@ -193,6 +196,7 @@ class HASTermination(TensorDictModuleBase):
         critic_option: NestedKey = _keys.OPTION  # the option key the critic reads
         state_action_value: NestedKey = "state_action_value"
         prev_context: NestedKey = _keys.PREV_OPTION_DISPLACEMENT_NORM
+        option_length: NestedKey = _keys.OPTION_LENGTH
 
     def __init__(
         self,
@@ -210,8 +214,11 @@ class HASTermination(TensorDictModuleBase):
         eval_switch: str = "sample",
         context_key: NestedKey | None = None,
         prev_context_key: NestedKey = _keys.PREV_OPTION_DISPLACEMENT_NORM,
+        max_option_length: int | None = None,
     ) -> None:
         super().__init__()
+        if max_option_length is not None:
+            check_positive_int("max_option_length", max_option_length)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if not 0.0 <= eta <= 1.0:
@@ -248,6 +255,7 @@ class HASTermination(TensorDictModuleBase):
             self.critic_params = None
         self.termination_network = termination_network
         self.context_key = context_key
+        self.max_option_length = None if max_option_length is None else int(max_option_length)
         if context_key is not None and (critic is None or context_key not in critic.in_keys):
             raise ValueError(f"context_key {context_key!r} must be an input of the critic")
         self.tensor_keys = self._AcceptedKeys()
@@ -277,6 +285,8 @@ class HASTermination(TensorDictModuleBase):
         self.in_keys = [k.observation, k.option_estimate, k.prev_option, k.is_decision, k.is_init]
         if self.context_key is not None:
             self.in_keys.append(k.prev_context)
+        if self.max_option_length is not None and self.mode == "adaptive":
+            self.in_keys.append(k.option_length)
         self.out_keys = [k.option, k.switch, k.beta]
 
     def set_keys(self, **kwargs: NestedKey) -> HASTermination:
@@ -367,6 +377,10 @@ class HASTermination(TensorDictModuleBase):
                     beta = switch_probability(q[0], q[1], self.beta_temperature())
                     if not evaluating and self.eta > 0:
                         beta = (beta + self.incentive()).clamp(0.0, 1.0)
+                    if self.max_option_length is not None:
+                        # o- has run long enough: a new option, whatever beta says
+                        ran = tensordict.get(k.option_length).reshape(beta.shape)
+                        beta = torch.where(ran >= self.max_option_length, 1.0, beta)
             else:
                 beta = self.termination_network(tensordict.get(k.observation), prev)
             # the probability this step switched with: 1 at an episode's start, beta at

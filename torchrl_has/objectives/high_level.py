@@ -54,6 +54,8 @@ class HighLevelSACLoss(SACLoss):
         keeps_options: ``False`` where the acting termination switches at every decision
             (static scheduling, ``termination="always"``): beta is then 1 at s', and
             V(s') = E[Q'(s', o+) - alpha log pi_O(o+|s')], the value of the policy that acts.
+        max_option_length: the acting termination's cap (``None``: none): where o_t has
+            run that many steps at s' (``("next", "option_length")``), beta is 1 there.
         context_key: a critic input that says how far the activated option has gone
             (anchored skills: its standardised displacement), 0 for a fresh option. The
             batch carries it for o_t at s_t and, under ``"next"``, for o_t kept at s';
@@ -97,6 +99,7 @@ class HighLevelSACLoss(SACLoss):
         gap_scale: GapScale | None = None,
         context_key: NestedKey | None = None,
         keeps_options: bool = True,
+        max_option_length: int | None = None,
         **kwargs,
     ):
         if not temperature > 0:
@@ -115,6 +118,7 @@ class HighLevelSACLoss(SACLoss):
         self.gap_scale = gap_scale
         self.context_key = context_key
         self.keeps_options = bool(keeps_options)
+        self.max_option_length = max_option_length
         # SACLoss takes the action key from the actor's sample key (o+); the critic is
         # trained on, and the actor loss evaluates it under, the activated option's key.
         self.set_keys(action=self.default_keys.action)
@@ -139,7 +143,7 @@ class HighLevelSACLoss(SACLoss):
             q_in.set(keys.action, tensordict.get(keys.action))
             q_prev = call_heads(self.qvalue_network, self.target_qvalue_network_params, q_in)
             q_prev = q_prev.get(keys.state_action_value).min(0)[0]
-            beta = self.target_switch_probability(q_plus, q_prev)
+            beta = self.target_switch_probability(q_plus, q_prev, self.forced_switch(tensordict))
             log_prob = log_prob.reshape(q_plus.shape)
             return (1 - beta) * q_prev + beta * (q_plus - self._alpha * log_prob)
 
@@ -155,15 +159,28 @@ class HighLevelSACLoss(SACLoss):
             tensordict = self._fresh(tensordict.copy())
         return super().actor_loss(tensordict)
 
-    def target_switch_probability(self, q_plus: torch.Tensor, q_prev: torch.Tensor) -> torch.Tensor:
+    def forced_switch(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        """Where the cap forces a new option at s' (``None`` without a cap)."""
+        if self.max_option_length is None:
+            return None
+        return tensordict.get(("next", _keys.OPTION_LENGTH)) >= self.max_option_length
+
+    def target_switch_probability(
+        self, q_plus: torch.Tensor, q_prev: torch.Tensor, forced: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """beta of Eq. 4 in the target (no incentive); a gap scale first takes these gaps.
-        1 where the acting policy never keeps an option (``keeps_options=False``)."""
+        1 where the acting policy never keeps an option (``keeps_options=False``) and where
+        ``forced`` (the option-length cap)."""
         if not self.keeps_options:
             return torch.ones_like(q_plus)
         if self.gap_scale is None:
-            return switch_probability(q_plus, q_prev, self.temperature)
-        self.gap_scale.update(q_plus - q_prev)
-        return switch_probability(q_plus, q_prev, self.temperature * self.gap_scale.value())
+            beta = switch_probability(q_plus, q_prev, self.temperature)
+        else:
+            self.gap_scale.update(q_plus - q_prev)
+            beta = switch_probability(q_plus, q_prev, self.temperature * self.gap_scale.value())
+        if forced is not None:
+            beta = torch.where(forced.reshape(beta.shape), 1.0, beta)
+        return beta
 
     def _compute_target_v2(self, tensordict: TensorDictBase) -> torch.Tensor:
         """y = R_t + gamma_H (1 - terminated) V(s_{t+k})  (Eqs. 2 and 6)."""
