@@ -34,7 +34,7 @@ from _common import machine, table  # noqa: E402
 import torch  # noqa: E402
 
 from torchrl_has.agent import HASConfig  # noqa: E402
-from torchrl_has.collectors import make_collector  # noqa: E402
+from torchrl_has.collectors import make_collector, ray_workers_at_full_priority  # noqa: E402
 from torchrl_has.train import Trainer, TrainConfig, make_agent, make_train_env  # noqa: E402
 
 COLLECT_CASES = (("single", 1), ("multi_sync", 1), ("multi_sync", 2), ("multi_async", 2))
@@ -102,11 +102,9 @@ def main() -> None:
     args = parser.parse_args()
     collect_cases, loop_cases = COLLECT_CASES, LOOP_CASES
     if args.ray:
-        import os
-
         import ray
 
-        os.environ.setdefault("RAY_worker_niceness", "0")  # Ray's default 15 would starve the actors
+        ray_workers_at_full_priority()
         ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False)
         collect_cases += (("ray", 1), ("ray", 2))
         loop_cases += (("ray", 2),)

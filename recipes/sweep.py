@@ -36,6 +36,7 @@ from pathlib import Path
 
 from torchrl_has.analysis.results import load_summaries, write_results
 from torchrl_has.checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT
+from torchrl_has.collectors import ray_workers_at_full_priority
 
 HERE = Path(__file__).resolve().parent
 # train.py's exit codes after SIGINT / SIGTERM (128 + the signal), and the signals that
@@ -102,9 +103,7 @@ def _run_ray(pending, stopped, failed, *, address: str | None, jobs: int, cpus_p
     import ray
 
     if address is None:
-        # Ray starts its workers at nice 15 unless told otherwise: the runs would then
-        # yield the cores to any other process on the machine
-        os.environ.setdefault("RAY_worker_niceness", "0")
+        ray_workers_at_full_priority()
         ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
     else:
         ray.init(address=address, log_to_driver=False)

@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import os
 
 import pytest
 import torch
 from tensordict.nn import TensorDictSequential
 
 from torchrl_has import _keys
-from torchrl_has.collectors import GlobalTrajIds, as_rows, make_collector, tag_worker, worker_seeds
+from torchrl_has.collectors import (
+    GlobalTrajIds,
+    as_rows,
+    make_collector,
+    ray_workers_at_full_priority,
+    tag_worker,
+    worker_seeds,
+)
 from torchrl_has.agent import HASConfig
 from torchrl_has.envs import make_env
 from torchrl_has.settings import ConfigError
@@ -130,17 +136,17 @@ def test_training_with_worker_processes(kind):
     assert len(trainer.buffers["high"]) > 0
 
 
-@pytest.mark.parametrize("kind", ["multi_sync", "multi_async"])
-def test_a_worker_run_resumes_from_its_checkpoint(kind, tmp_path):
+def _check_a_two_worker_run_resumes(kind: str, run_dir) -> None:
+    """60 env steps, a checkpoint, then a resume to 120."""
     cfg = dataclasses.replace(TINY, collector_kind=kind, collector_workers=2, total_frames=60)
-    trainer = Trainer(cfg, tmp_path)
+    trainer = Trainer(cfg, run_dir)
     try:
         trainer.run()
         stored = len(trainer.buffers["low"])
         updates = dict(trainer.n_updates)
     finally:
         trainer.close()
-    resumed = Trainer.resume(tmp_path, total_frames=120)
+    resumed = Trainer.resume(run_dir, total_frames=120)
     try:
         assert resumed.frames == 60 and len(resumed.buffers["low"]) == stored
         assert resumed.n_updates == updates
@@ -150,6 +156,11 @@ def test_a_worker_run_resumes_from_its_checkpoint(kind, tmp_path):
     assert result["final"]["frames"] == 120
     # the restarted episodes cost at most the steps each worker kept
     assert 120 - 2 * 2 <= len(resumed.buffers["low"]) <= 120
+
+
+@pytest.mark.parametrize("kind", ["multi_sync", "multi_async"])
+def test_a_worker_run_resumes_from_its_checkpoint(kind, tmp_path):
+    _check_a_two_worker_run_resumes(kind, tmp_path)
 
 
 def test_a_seeded_multi_sync_run_collects_the_same_data_twice():
@@ -170,7 +181,7 @@ def test_a_seeded_multi_sync_run_collects_the_same_data_twice():
 @pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray")
-    os.environ.setdefault("RAY_worker_niceness", "0")  # actors at Ray's nice 15 crawl beside other work
+    ray_workers_at_full_priority()
     ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False,
              log_to_driver=False)
     try:
@@ -200,10 +211,13 @@ def test_ray_workers_act_with_the_weights_norms_and_step_sent_to_them(local_ray,
         # each worker's next request comes after the update; a batch already in flight
         # (the other worker's first one) was collected before it
         in_flight = {0, 1} - {int(first[_keys.WORKER].reshape(-1)[0])}
-        checked = 0
-        while checked < 3:
+        checked, seen, traj_ids = 0, set(), {0: set(), 1: set()}
+        # until both actors delivered batches asked for after the update (waiting, not a
+        # time limit: how far apart the actors start depends on the machine's load)
+        while checked < 3 or seen != {0, 1}:
             batch = as_rows(next(batches))
             worker = int(batch[_keys.WORKER].reshape(-1)[0])
+            traj_ids[worker] |= set(batch[_keys.TRAJ_IDS].reshape(-1).tolist())
             if worker in in_flight:
                 in_flight.discard(worker)
                 continue
@@ -212,6 +226,8 @@ def test_ray_workers_act_with_the_weights_norms_and_step_sent_to_them(local_ray,
                     torch.allclose(loc, batch["loc"], atol=1e-5))
             assert all(same) if sync else not any(same), (worker, same)
             checked += 1
+            seen.add(worker)
+        assert not traj_ids[0] & traj_ids[1]  # made unique across the actors (GlobalTrajIds)
     finally:
         collector.shutdown()
         env.close()
@@ -230,7 +246,9 @@ def test_training_with_ray_actors(local_ray):
     assert result["final"]["frames"] == 120
     assert trainer.n_updates["low"] > 0 and trainer.n_updates["high"] > 0
     assert 120 - 2 <= len(low) <= 120
-    assert set(low[_keys.WORKER].reshape(-1).tolist()) == {0, 1}
+    # which actors filled 6 asynchronous batches depends on how far apart they started
+    # (under load one actor did all of them); both acting is the weights test's
+    assert set(low[_keys.WORKER].reshape(-1).tolist()) <= {0, 1}
     # trajectory ids: one worker's never repeat another's
     traj, worker = low[_keys.TRAJ_IDS].reshape(-1), low[_keys.WORKER].reshape(-1)
     for t in traj.unique():
@@ -238,19 +256,4 @@ def test_training_with_ray_actors(local_ray):
 
 
 def test_a_ray_run_resumes_from_its_checkpoint(local_ray, tmp_path):
-    cfg = dataclasses.replace(TINY, collector_kind="ray", collector_workers=2, total_frames=60)
-    trainer = Trainer(cfg, tmp_path)
-    try:
-        trainer.run()
-        stored, updates = len(trainer.buffers["low"]), dict(trainer.n_updates)
-    finally:
-        trainer.close()
-    resumed = Trainer.resume(tmp_path, total_frames=120)
-    try:
-        assert resumed.frames == 60 and len(resumed.buffers["low"]) == stored
-        assert resumed.n_updates == updates
-        result = resumed.run()
-    finally:
-        resumed.close()
-    assert result["final"]["frames"] == 120
-    assert 120 - 2 * 2 <= len(resumed.buffers["low"]) <= 120
+    _check_a_two_worker_run_resumes("ray", tmp_path)

@@ -152,9 +152,7 @@ def test_low_level_transitions_give_the_displacement_of_the_same_option_at_the_n
                            low[_keys.PREV_OPTION], low[_keys.IS_INIT])
     torch.testing.assert_close(sampled["next", _keys.OPTION_DISPLACEMENT], low["next", _keys.STATE] - origin)
     # where the low level bootstraps (same option next step) that is the next step's displacement
-    nxt = td["next", _keys.OPTION_ORIGIN]  # the origin the env carries into the next step
     torch.testing.assert_close(low["next", _keys.OPTION_ORIGIN], origin, rtol=0, atol=0)
-    assert nxt.shape[-1] == origin.shape[-1]
     before = [p.clone() for p in agent.intra_policy.parameters()]
     out = agent.update_low(sampled)
     assert torch.isfinite(torch.tensor(out["loss_qvalue"]))

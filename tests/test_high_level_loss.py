@@ -592,7 +592,6 @@ def test_the_target_scores_o_plus_as_new_and_o_t_as_kept_at_its_displacement():
         assert (wrong - v).abs().max() > 1e-2
     # the regression target's critic input is the activated option's own displacement
     out = loss(td.clone())
-    torch.manual_seed(0)
     assert out["loss_qvalue"].requires_grad
 
 

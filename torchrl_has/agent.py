@@ -310,16 +310,16 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
 
         low_spec = scaled_box(action_spec, config.low_level_action_scale)
-        low_extra, low_extra_dim = context, context_dim  # the low level's reward depends on it
+        # anchored skills: the low level's reward depends on the displacement too
         self.intra_policy = make_intra_option_policy(
             low_obs_dim, n, low_spec, hidden=hidden, obs_key=low_obs_key,
-            extra_keys=low_extra, extra_dim=low_extra_dim,
+            extra_keys=context, extra_dim=context_dim,
         )
         self.low_loss = LowLevelSACLoss(
             self.intra_policy,
             make_critic(
                 low_obs_dim, action_dim, hidden=hidden, obs_key=low_obs_key,
-                extra_keys=[_keys.OPTION, *low_extra], extra_dim=n + low_extra_dim,
+                extra_keys=[_keys.OPTION, *context], extra_dim=n + context_dim,
             ),
             action_spec=low_spec,
             alpha_init=config.alpha_init if config.low_level_alpha is None else config.low_level_alpha,

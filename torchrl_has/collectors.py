@@ -165,12 +165,6 @@ class RayPolicyWeights(WeightUpdaterBase):
             for ref in done:
                 ray.get(ref)  # raises the remote error, if any
 
-    def wait(self) -> None:
-        """Blocks until every sent update has been applied (raises a remote error)."""
-        import ray
-
-        ray.get(list(self._pending.values()))
-
 
 def make_collector(
     kind: str,
@@ -220,13 +214,17 @@ def make_collector(
     return MultiAsyncCollector(factories, policy, **common)
 
 
+def ray_workers_at_full_priority() -> None:
+    """Makes a local Ray started after this call run its workers at nice 0.
+
+    Ray starts them at nice 15 unless told otherwise (``RAY_worker_niceness``): runs and
+    actors then yield the cores to every other process (measured here: 4 frames/s against
+    80 beside two other runs). A cluster started with ``ray start`` takes its own setting.
+    """
+    os.environ.setdefault("RAY_worker_niceness", "0")
+
+
 def _ray_collector(factories, policy, frames_per_batch: int, address: str | None):
-    try:
-        import ray  # noqa: F401
-    except ImportError as err:
-        raise ImportError(
-            "collector kind 'ray' needs Ray: pip install 'torchrl_has[ray]'"
-        ) from err
     from torchrl.collectors.distributed import RayCollector
 
     workers = len(factories)
@@ -235,8 +233,7 @@ def _ray_collector(factories, policy, frames_per_batch: int, address: str | None
         # Ray's CPUs are logical: one per worker, so each actor is scheduled even where
         # the machine has fewer cores than workers
         init["num_cpus"] = max(workers, os.cpu_count() or 1)
-        # and its workers start at nice 15 unless told otherwise, below the learner
-        os.environ.setdefault("RAY_worker_niceness", "0")
+        ray_workers_at_full_priority()
     return RayCollector(
         factories,
         policy,
