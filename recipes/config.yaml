@@ -52,6 +52,7 @@ scheduler:
   eta: 0.1                  # interruption incentive size
   ell: 0.4                  # its duration as a fraction of training
   incentive_sign: -1        # -1: the printed sign of Eq. 8; +1: the other reading
+  incentive_in_target: false  # true: the Eq. 6 target's beta has the incentive too (the acting beta)
   beta_temperature: 1.0     # tau of Eq. 4: beta = sigmoid((Q+ - Q-) / tau)
   beta_scale: q_gap         # q_gap (gap / running mean |gap|: scale-free) | none (the paper's Eq. 4 at tau 1)
   xi: 0.01                  # HAS-CO termination margin

@@ -46,6 +46,7 @@ KEYS = {
     "scheduler.eta": "agent.eta",
     "scheduler.ell": "agent.ell",
     "scheduler.incentive_sign": "agent.incentive_sign",
+    "scheduler.incentive_in_target": "agent.incentive_in_target",
     "scheduler.beta_temperature": "agent.beta_temperature",
     "scheduler.beta_scale": "agent.beta_scale",
     "scheduler.xi": "agent.xi",

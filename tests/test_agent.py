@@ -149,3 +149,15 @@ def test_a_batched_envs_action_spec_gives_one_envs_box_and_target_entropy():
 def test_only_adaptive_scheduling_keeps_options_in_the_high_level_target():
     assert _agent().high_loss.keeps_options
     assert not _agent(termination="always", beta_scale="none").high_loss.keeps_options
+
+
+def test_the_incentive_in_the_target_follows_the_acting_termination_step():
+    assert _agent().high_loss.target_incentive is None  # the spec's reading: no incentive there
+    agent = _agent(incentive_in_target=True, incentive_sign=1, eta=0.5, ell=0.5, total_steps=1000)
+    assert agent.high_loss.target_incentive() == pytest.approx(0.5)
+    agent.termination.set_training_step(250)  # halfway through the horizon T l = 500
+    assert agent.high_loss.target_incentive() == pytest.approx(0.25)
+    agent.termination.set_training_step(600)
+    assert agent.high_loss.target_incentive() == 0.0
+    # static scheduling's target is beta = 1 already: the setting is inert there
+    assert _agent(termination="always", incentive_in_target=True).high_loss.target_incentive is None

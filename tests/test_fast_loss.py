@@ -59,7 +59,8 @@ def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
 
 
 @pytest.mark.parametrize("level", ["low", "high"])
-@pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap", "anchored", "capped"])
+@pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap", "anchored", "capped",
+                                  "target_incentive"])
 def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
     # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian;
@@ -69,11 +70,13 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # switch); "unit_box": the low level acts in the whole [-1, 1] box (no affine map);
     # "anchored": both critics read the option's displacement, the high level's set to 0
     # where it scores a new option; "capped": the option-length cap forces beta = 1 in the
-    # target where o_t has run 6 steps at s'
+    # target where o_t has run 6 steps at s'; "target_incentive": the target's beta shifted by
+    # the acting incentive (+0.3 at t = 0)
     config = {"bounds": dict(low_level_action_scale=1.0), "unit_box": dict(low_level_action_scale=1.0),
               "saturated": dict(low_level_action_scale=1.0), "q_gap": dict(beta_scale="q_gap"),
               "anchored": dict(discriminator_input="displacement"),
-              "capped": dict(max_option_length=6)}.get(case, {})
+              "capped": dict(max_option_length=6),
+              "target_incentive": dict(incentive_in_target=True, incentive_sign=1, eta=0.3)}.get(case, {})
     agent = _agent(-2.0, 0.5, **config) if case == "bounds" else _agent(**config)
     loss = getattr(agent, f"{level}_loss")
     scale = getattr(loss, "gap_scale", None)

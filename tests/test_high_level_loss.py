@@ -625,6 +625,30 @@ def test_static_scheduling_bootstraps_with_the_new_option_only():
     assert (adaptive.next_state_value(td) - v).abs().max() > 1e-2  # adaptive keeps some
 
 
+@pytest.mark.parametrize("incentive", [0.25, -0.25, 1.0])
+def test_the_incentive_in_the_target_shifts_beta_as_the_acting_switch(incentive):
+    """beta_eta = clamp(sigmoid(gap / tau) + incentive, 0, 1) in Eq. 6: at +1 the target
+    is static scheduling's (beta = 1 on every row)."""
+    td = make_batch()
+    calls = []
+    loss = make_loss(target_incentive=lambda: calls.append(1) or incentive)
+    torch.manual_seed(11)
+    v = loss.next_state_value(td)
+    assert calls  # read when the target is computed, not fixed at construction
+    torch.manual_seed(11)
+    o_plus, logp = sample_tanh_normal(loss.actor_network, td["next", "observation_norm"])
+    s1 = td["next", "observation_norm"]
+    q_plus = q_min(W_TG, B_TG, s1, o_plus)
+    q_prev = q_min(W_TG, B_TG, s1, td["option"])
+    beta = (torch.sigmoid((q_plus - q_prev) / TAU) + incentive).clamp(0.0, 1.0)
+    torch.testing.assert_close(v, (1 - beta) * q_prev + beta * (q_plus - ALPHA * logp), atol=1e-5, rtol=1e-5)
+    if incentive == 1.0:
+        torch.testing.assert_close(v, q_plus - ALPHA * logp, atol=1e-5, rtol=1e-5)
+    torch.manual_seed(11)
+    plain = make_loss().next_state_value(td)
+    assert (plain - v).abs().max() > 1e-2  # the shift changes the target
+
+
 def test_the_option_length_cap_forces_the_switch_in_the_target():
     td = make_batch()
     lengths = torch.tensor([3, 6, 9, 2, 6, 12]).unsqueeze(-1)

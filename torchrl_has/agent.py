@@ -67,6 +67,10 @@ class HASConfig:
         termination: ``"adaptive"`` (HAS), ``"always"`` (static scheduling) or
             ``"learned"`` (HAS-CO; needs ``discrete``).
         eta, ell, incentive_sign: the interruption incentive of Eq. 8.
+        incentive_in_target: ``False`` (the spec's reading): the Eq. 6 target's beta has
+            no incentive, so the critic learns the value of the scheduler without it,
+            off the data of the scheduler with it. ``True``: the target's beta is the
+            acting beta_eta, the value of the scheduler that collects the data.
         beta_temperature: tau of beta = sigmoid((Q+ - Q-)/tau).
         beta_scale: ``"none"``: beta = sigmoid((Q+ - Q-)/tau), the paper's at tau = 1;
             ``"q_gap"``: the gap is divided by a running mean of |Q+ - Q-| too
@@ -114,6 +118,7 @@ class HASConfig:
     eta: float = 0.1
     ell: float = 0.4
     incentive_sign: int = -1
+    incentive_in_target: bool = False
     beta_temperature: float = 1.0
     beta_scale: str = "q_gap"
     eval_switch: str = "sample"
@@ -330,6 +335,8 @@ class HASAgent(OptimizersMixin, nn.Module):
             self.termination = HASTermination.from_loss(
                 self.high_loss, config.termination, **termination_kwargs
             )
+            if config.incentive_in_target and config.termination == "adaptive":
+                self.high_loss.target_incentive = self.termination.incentive
         self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
 
         low_spec = scaled_box(action_spec, config.low_level_action_scale)

@@ -10,6 +10,9 @@ reward R_t (Eq. 2), and bootstraps with
 with Q' the target critics (min over twin heads) and beta of Eq. 4 without the
 interruption incentive (an exploration device, not part of the value). o_t is the option
 that is the previous option at s'. The entropy bonus applies where a new option is taken.
+With ``target_incentive`` the target's beta is the acting one, clamp(beta + incentive, 0, 1):
+V(s') is then the value of the scheduler that collects the data, whose kept options the
+batch holds (``docs/DESIGN.md``, "The incentive in the target").
 
 With anchored skills the critic also reads how far the option has gone, Q(s, o, d)
 (``context_key``): d_t for the activated option at s_t (0 where it starts), d' for o_t
@@ -18,6 +21,7 @@ kept at s', and 0 for a fresh option: o+ in the target and the actor's sampled o
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -56,6 +60,10 @@ class HighLevelSACLoss(SACLoss):
             V(s') = E[Q'(s', o+) - alpha log pi_O(o+|s')], the value of the policy that acts.
         max_option_length: the acting termination's cap (``None``: none): where o_t has
             run that many steps at s' (``("next", "option_length")``), beta is 1 there.
+        target_incentive: ``None`` (the spec's reading): the target's beta has no
+            incentive. A callable returning the signed incentive now (e.g.
+            :meth:`~torchrl_has.modules.HASTermination.incentive`): the target's beta is
+            clamp(beta + incentive(), 0, 1), as the acting switch's.
         context_key: a critic input that says how far the activated option has gone
             (anchored skills: its standardised displacement), 0 for a fresh option. The
             batch carries it for o_t at s_t and, under ``"next"``, for o_t kept at s';
@@ -100,6 +108,7 @@ class HighLevelSACLoss(SACLoss):
         context_key: NestedKey | None = None,
         keeps_options: bool = True,
         max_option_length: int | None = None,
+        target_incentive: Callable[[], float] | None = None,
         **kwargs,
     ):
         if not temperature > 0:
@@ -119,6 +128,7 @@ class HighLevelSACLoss(SACLoss):
         self.context_key = context_key
         self.keeps_options = bool(keeps_options)
         self.max_option_length = max_option_length
+        self.target_incentive = target_incentive
         # SACLoss takes the action key from the actor's sample key (o+); the critic is
         # trained on, and the actor loss evaluates it under, the activated option's key.
         self.set_keys(action=self.default_keys.action)
@@ -168,9 +178,9 @@ class HighLevelSACLoss(SACLoss):
     def target_switch_probability(
         self, q_plus: torch.Tensor, q_prev: torch.Tensor, forced: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """beta of Eq. 4 in the target (no incentive); a gap scale first takes these gaps.
-        1 where the acting policy never keeps an option (``keeps_options=False``) and where
-        ``forced`` (the option-length cap)."""
+        """beta of Eq. 4 in the target (no incentive unless ``target_incentive``); a gap
+        scale first takes these gaps. 1 where the acting policy never keeps an option
+        (``keeps_options=False``) and where ``forced`` (the option-length cap)."""
         if not self.keeps_options:
             return torch.ones_like(q_plus)
         if self.gap_scale is None:
@@ -178,6 +188,8 @@ class HighLevelSACLoss(SACLoss):
         else:
             self.gap_scale.update(q_plus - q_prev)
             beta = switch_probability(q_plus, q_prev, self.temperature * self.gap_scale.value())
+        if self.target_incentive is not None:
+            beta = (beta + self.target_incentive()).clamp(0.0, 1.0)
         if forced is not None:
             beta = torch.where(forced.reshape(beta.shape), 1.0, beta)
         return beta
