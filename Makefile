@@ -5,13 +5,15 @@ BIN := $(VENV)/bin
 
 .PHONY: train test test-all
 
-$(BIN)/.installed: pyproject.toml
+$(BIN)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	# torch first, pinned: 2.13.0 is the CPU build on this machine's disk; an unpinned
 	# resolve could pull a multi-GB CUDA build.
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e ".[test]"
+	# constraints.txt: the package versions the results were measured with (a change of
+	# packages may be why seeded runs differed between sessions; docs/RESULTS.md).
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[test]"
 	touch $@
 
 # The default run shows HAS learning within minutes: hindsight relabelling of the high level on
