@@ -45,14 +45,14 @@ network:
   hidden: [256, 256]
 
 scheduler:
-  option_dim: 6             # n (number of options N when discrete)
+  option_dim: 3             # n (number of options N when discrete); 3 = the gripper's motion on Fetch
   k: 3                      # intra-option step
   termination: adaptive     # adaptive (HAS) | always (static, HIDIO-like) | learned (HAS-CO)
   discrete: false
-  eta: 0.1                  # interruption incentive size
-  ell: 0.4                  # its duration as a fraction of training
-  incentive_sign: -1        # -1: the printed sign of Eq. 8; +1: the other reading
-  incentive_in_target: false  # true: the Eq. 6 target's beta has the incentive too (the acting beta)
+  eta: 1.0                  # interruption incentive size (the spec: 0.1)
+  ell: 0.8                  # its duration as a fraction of training (the spec: 0.4)
+  incentive_sign: 1         # +1: switch more early on; -1: the printed sign of Eq. 8 (the spec's)
+  incentive_in_target: true   # the Eq. 6 target's beta has the incentive too (the acting beta); false: the spec's
   beta_temperature: 1.0     # tau of Eq. 4: beta = sigmoid((Q+ - Q-) / tau)
   beta_scale: q_gap         # q_gap (gap / running mean |gap|: scale-free) | none (the paper's Eq. 4 at tau 1)
   xi: 0.01                  # HAS-CO termination margin
@@ -64,8 +64,8 @@ low_level:
   alpha: null               # null: entropy coefficient tuned (from optim.alpha_init); a number: fixed
 
 discriminator:
-  input: state_difference   # state_difference (s' - s) | state (s') | state_action (s', a)
-                            # | displacement (s' - s at the option's start: anchored skills)
+  input: displacement       # displacement (s' - s at the option's start: anchored skills)
+                            # | state_difference (s' - s) | state (s') | state_action (s', a)
   learn_std: true
   homogeneous: false        # true: a bias-free mean on the scaled s' - s, so the option 0 means no motion
 

@@ -12,11 +12,14 @@ from torchrl_has import _keys
 from torchrl_has.agent import HASAgent, HASConfig
 
 OBS, STATE, ACT, OPT = 7, 4, 3, 2  # observation = state (4) ++ goal (3)
+# The hand-made steps below carry no option origin, which the default anchored skills
+# (discriminator_input="displacement") read; tests/test_displacement.py covers those.
+MOTION = dict(discriminator_input="state_difference")
 
 
 def _agent(**config) -> HASAgent:
     torch.manual_seed(0)
-    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(16, 16), **config), obs_dim=OBS,
+    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(16, 16), **(MOTION | config)), obs_dim=OBS,
                      state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
     g = torch.Generator().manual_seed(5)
     data = TensorDict({_keys.OBSERVATION: torch.randn(64, OBS, generator=g) * 3 + 1,
@@ -134,7 +137,7 @@ def test_a_fixed_low_level_alpha_stays_put_and_the_high_level_keeps_tuning():
 def test_a_batched_envs_action_spec_gives_one_envs_box_and_target_entropy():
     # a 3-env batch's spec is [3, ACT]; SAC's target entropy is -ACT, not -3 * ACT
     torch.manual_seed(0)
-    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(8,), low_level_action_scale=0.5), obs_dim=OBS,
+    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(8,), low_level_action_scale=0.5, **MOTION), obs_dim=OBS,
                      state_dim=STATE, action_spec=Bounded(-2.0, 2.0, shape=(3, ACT)))
     assert agent.low_loss.target_entropy.item() == -ACT
     td = _steps(torch.zeros(3))
@@ -152,7 +155,8 @@ def test_only_adaptive_scheduling_keeps_options_in_the_high_level_target():
 
 
 def test_the_incentive_in_the_target_follows_the_acting_termination_step():
-    assert _agent().high_loss.target_incentive is None  # the spec's reading: no incentive there
+    assert _agent(incentive_in_target=False).high_loss.target_incentive is None  # the spec's
+    assert _agent().high_loss.target_incentive is not None  # the default
     agent = _agent(incentive_in_target=True, incentive_sign=1, eta=0.5, ell=0.5, total_steps=1000)
     assert agent.high_loss.target_incentive() == pytest.approx(0.5)
     agent.termination.set_training_step(250)  # halfway through the horizon T l = 500

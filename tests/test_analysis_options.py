@@ -45,14 +45,21 @@ def _untrained(task: str, option_dim: int = 3, **agent_kwargs):
 
 @torch.no_grad()
 def _plain_rollout(task: str, agent, option: torch.Tensor, steps: int, seed: int) -> np.ndarray:
-    """One option held through an ordinary TorchRL env: the reference the batched rollout must match."""
+    """One option held through an ordinary TorchRL env: the reference the batched rollout must match.
+
+    Anchored skills read the displacement since the option's start: the env's scheduler
+    carries its origin, as in training."""
     env = make_env(task, seed=seed)
+    if agent.anchored:
+        env.append_transform(OptionScheduler(option.shape[-1], agent.config.k, origin_key=_keys.STATE))
     td = env.reset()
     states = [td.get(_keys.STATE)]
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             td.set(_keys.OPTION, option)
             agent.normalize(td)
+            if agent.anchored:
+                agent.displacement_norm(agent.displacement(td))
             agent.intra_policy(td)
             td = env.step(td)
             states.append(td.get(("next", _keys.STATE)))
@@ -122,7 +129,8 @@ def test_options_from_the_policy_or_uniform():
     traj = option_trajectories(cfg, agent, n_options=20, steps=2, source="policy")
     assert traj.source == "policy"
 
-    _, co = _untrained("PointMass", option_dim=4, discrete=True, termination="learned")
+    _, co = _untrained("PointMass", option_dim=4, discrete=True, termination="learned",
+                       discriminator_input="state_difference")
     one_hot = sample_options(co, 50)
     assert torch.equal(one_hot.sum(-1), torch.ones(50)) and set(one_hot.unique().tolist()) == {0.0, 1.0}
 
@@ -248,8 +256,10 @@ def test_recipe_default_output_lands_in_the_run_dir(pm_run):
 def test_goal_shift_is_zero_for_goal_free_skills_only(task):
     def agent_for(low_level_input):
         torch.manual_seed(0)
+        # motion skills: the resets observed below carry no option for anchored ones
         cfg = TrainConfig(task=task, agent=HASConfig(option_dim=2, hidden=(8,),
-                                                     low_level_input=low_level_input))
+                                                     low_level_input=low_level_input,
+                                                     discriminator_input="state_difference"))
         env = make_train_env(cfg, seed=0, num_envs=1)
         agent = make_agent(env, cfg)
         # statistics of real resets, so standardised goals differ (not all clipped alike)

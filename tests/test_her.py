@@ -32,7 +32,9 @@ def _toy_batches(num_envs: int = 3, batches: int = 10, frames_per_batch: int = 3
     torch.manual_seed(seed)
     env = make_env("PointMass", num_envs=num_envs, seed=seed, random_goal=True)
     env.append_transform(OptionScheduler(3, K))
-    agent = HASAgent(HASConfig(option_dim=3, k=K, hidden=(16,)), obs_dim=4, state_dim=2,
+    # motion skills: this env's scheduler carries no option origin for anchored ones
+    agent = HASAgent(HASConfig(option_dim=3, k=K, hidden=(16,), discriminator_input="state_difference"),
+                     obs_dim=4, state_dim=2,
                      action_spec=env.full_action_spec[_keys.ACTION], segment_goals=True)
     collector = Collector(env, agent.policy, frames_per_batch=frames_per_batch,
                           total_frames=frames_per_batch * batches)

@@ -71,7 +71,8 @@ def test_decisions_every_k_steps_from_episode_start():
 
 
 def test_option_held_between_decisions_and_switch_only_at_decisions():
-    td = _has_rollout(k=3)
+    # no incentive: at the first training step the default one (+1 x eta = 1) makes beta_eta 1
+    td = _has_rollout(k=3, eta=0.0)
     decision = td["is_decision"].squeeze(-1)
     switch = td["switch"].squeeze(-1)
     assert not switch[~decision].any()

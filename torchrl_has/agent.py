@@ -111,20 +111,20 @@ class HASConfig:
         total_steps: T of Eq. 8, the training budget in env steps.
     """
 
-    option_dim: int = 6
+    option_dim: int = 3
     k: int = 3
     discrete: bool = False
     termination: str = "adaptive"
-    eta: float = 0.1
-    ell: float = 0.4
-    incentive_sign: int = -1
-    incentive_in_target: bool = False
+    eta: float = 1.0
+    ell: float = 0.8
+    incentive_sign: int = 1
+    incentive_in_target: bool = True
     beta_temperature: float = 1.0
     beta_scale: str = "q_gap"
     eval_switch: str = "sample"
     xi: float = 0.01
     max_option_length: int | None = None
-    discriminator_input: str = "state_difference"
+    discriminator_input: str = "displacement"
     discriminator_learn_std: bool = True
     discriminator_homogeneous: bool = False
     low_level_input: str = "state"

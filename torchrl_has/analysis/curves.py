@@ -78,6 +78,7 @@ TERMINAL_FRACTION = 0.1
 # Legend names of the variants in recipes/variant/*.yaml, in the paper's order.
 PAPER_NAMES: dict[str, str] = {
     "has": "HAS",
+    "has_paper": "HAS (paper, literal)",
     "has_incentive": "HAS-incentive",
     "has_dynamic": "HAS-dynamic",
     "has_static": "HAS-static",

@@ -1,0 +1,18 @@
+# @package _global_
+# HAS with the paper read literally and the spec's constants: every setting in which the
+# defaults depart from them (README, "Settings that differ from the paper's literal reading"),
+# set back in one place. On FetchReach it learns nothing at 30k steps (docs/RESULTS.md).
+variant_name: has_paper
+scheduler:
+  option_dim: 6
+  eta: 0.1
+  ell: 0.4
+  incentive_sign: -1
+  incentive_in_target: false
+  beta_scale: none
+  beta_temperature: 1.0
+low_level:
+  input: observation
+  action_scale: 1.0
+discriminator:
+  input: state
