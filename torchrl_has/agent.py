@@ -56,9 +56,12 @@ LOW_LEVEL_INPUTS = ("observation", "state")
 
 @dataclass
 class HASConfig:
-    """The settings of a HAS agent; defaults are the paper's where it gives them, and
-    measured choices where it does not (``docs/RESULTS.md``: goal-free skills, the
-    state-difference discriminator, the halved skill action box, the scale-free switch).
+    """The settings of a HAS agent; defaults are the paper's (k, discounts, learning rate)
+    except where its literal reading did not learn FetchReach, and measured choices where it
+    is silent (``docs/RESULTS.md``: goal-free skills, anchored 3-D
+    skills, the halved skill action box, the scale-free switch, the incentive's +1 sign at
+    eta = 1 for 0.8 of training and in the Eq. 6 target). ``recipes/variant/has_paper.yaml``
+    lists the paper's literal reading of each.
 
     Attributes:
         option_dim: option dimension n (number of options N when ``discrete``).
