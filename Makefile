@@ -17,9 +17,10 @@ $(BIN)/.installed: pyproject.toml constraints.txt
 	touch $@
 
 # The default run shows HAS learning within minutes: hindsight relabelling of the high level on
-# FetchReach (HAS without relabelling needs more than 30k steps there; docs/RESULTS.md).
-# ARGS come after these, so any of them can be overridden (e.g. ARGS="variant=has").
-TRAIN_DEFAULTS ?= variant=has_her collector.total_frames=15000
+# FetchReach (HAS without relabelling learns it too, but needs 16-26k steps, about 10 minutes
+# here; docs/RESULTS.md). ARGS come after these, so any of them can be overridden
+# (e.g. ARGS="variant=has collector.total_frames=30000").
+TRAIN_DEFAULTS ?= variant=has_her collector.total_frames=10000
 
 train: $(BIN)/.installed
 	MUJOCO_GL=egl $(BIN)/python recipes/train.py $(TRAIN_DEFAULTS) $(ARGS)
