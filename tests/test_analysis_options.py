@@ -97,23 +97,9 @@ def test_fetch_paths_are_bit_identical_to_fresh_envs():
 def test_anchored_skill_paths_match_the_env_that_carries_the_origin():
     cfg, agent = _untrained("PointMass", option_dim=2, discriminator_input="displacement")
     traj = option_trajectories(cfg, agent, n_options=4, steps=5, seed=3)
-    for i in range(4):
-        env = make_env("PointMass", seed=3)
-        env.append_transform(OptionScheduler(2, cfg.agent.k, origin_key=_keys.STATE))  # carries option_origin
-        td = env.reset()
-        option = torch.as_tensor(traj.options[i])
-        states = [td.get(_keys.STATE)]
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            for _ in range(5):
-                td.set(_keys.OPTION, option)
-                agent.normalize(td)
-                agent.displacement_norm(agent.displacement(td))
-                agent.intra_policy(td)
-                td = env.step(td)
-                states.append(td.get(("next", _keys.STATE)))
-                td = step_mdp(td)
-        env.close()
-        np.testing.assert_allclose(traj.positions[i], torch.stack(states).numpy(), atol=1e-6)
+    for i in range(4):  # the reference env's scheduler carries option_origin
+        ref = _plain_rollout("PointMass", agent, torch.as_tensor(traj.options[i]), 5, seed=3)
+        np.testing.assert_allclose(traj.positions[i], ref, atol=1e-6)
 
 
 def test_options_from_the_policy_or_uniform():

@@ -1,7 +1,8 @@
 # @package _global_
 # HAS with the paper read literally and the spec's constants: every setting in which the
 # defaults depart from them (README, "Settings that differ from the paper's literal reading"),
-# set back in one place. On FetchReach it learns nothing at 30k steps (docs/RESULTS.md).
+# set back in one place. Not yet measured as one variant; its settings' earlier rows are in
+# docs/RESULTS.md.
 variant_name: has_paper
 scheduler:
   option_dim: 6
