@@ -251,6 +251,14 @@ FETCH_TINY = [*TINY, "env.task=FetchReach", "env.num_envs=1", "collector.frames_
 
 def _stopped_by_ctrl_c(cfg: TrainConfig, run_dir, at_frames: int) -> Trainer:
     """A run stopped by SIGINT after ``at_frames`` env steps (its checkpoint written)."""
+    trainer = _stopped_by_ctrl_c_open(cfg, run_dir, at_frames)
+    trainer.close()
+    return trainer
+
+
+def _stopped_by_ctrl_c_open(cfg: TrainConfig, run_dir, at_frames: int) -> Trainer:
+    """A run stopped by SIGINT after ``at_frames`` env steps (its checkpoint written), left
+    open: its envs can still be stepped."""
 
     def interrupt(frames, metrics):
         if frames == at_frames:
@@ -259,7 +267,6 @@ def _stopped_by_ctrl_c(cfg: TrainConfig, run_dir, at_frames: int) -> Trainer:
     trainer = Trainer(cfg, run_dir, on_batch=interrupt)
     with pytest.raises(TrainingStopped):
         trainer.run()
-    trainer.close()
     return trainer
 
 
@@ -276,6 +283,25 @@ def test_a_fetch_run_resumes_with_fresh_episodes(tmp_path):
     # step kept at the stop (waiting for its successor) is dropped rather than joined to a
     # state of another episode: 74 low-level transitions before the stop, 74 after.
     assert n_low == 2 * (75 - 1)
+
+
+def test_a_resumed_fetch_run_continues_its_goal_sequence(tmp_path):
+    from torchrl_has import _keys
+
+    cfg = recipe_config(*FETCH_TINY, "collector.total_frames=250")
+    stopped = _stopped_by_ctrl_c_open(cfg, tmp_path, at_frames=125)  # after the evaluation at 100
+    resumed, fresh = Trainer.resume(tmp_path), Trainer(cfg)
+    try:
+        # the next resets of the resumed run meet the goals the uninterrupted run would have
+        # met (the eval env: 2 envs in a SerialEnv; the training env: one GymEnv) ...
+        for env in ("eval_env", "env"):
+            want = getattr(stopped, env).reset()[_keys.DESIRED_GOAL]
+            torch.testing.assert_close(getattr(resumed, env).reset()[_keys.DESIRED_GOAL], want, rtol=0, atol=0)
+            # ... not the start of the sequence again, as a run built from the seed does
+            assert not torch.equal(getattr(fresh, env).reset()[_keys.DESIRED_GOAL], want)
+    finally:
+        for t in (stopped, resumed, fresh):
+            t.close()
 
 
 def test_a_fetch_her_run_drops_the_held_rows_of_the_restarted_episodes(tmp_path):

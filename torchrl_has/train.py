@@ -408,21 +408,50 @@ class TrainingStopped(KeyboardInterrupt):
         self.exit_code = 128 + self.signum
 
 
+def _gym_generators(base) -> list | None:
+    """The numpy generators that draw a Fetch base env's goals and object positions: one per
+    gymnasium env in this process (``GymEnv``, or a started ``SerialEnv`` of them), else None."""
+    from torchrl.envs import GymEnv, SerialEnv
+
+    if isinstance(base, GymEnv):
+        envs = [base]
+    elif isinstance(base, SerialEnv) and not base.is_closed and all(isinstance(e, GymEnv) for e in base._envs):
+        envs = list(base._envs)
+    else:
+        return None  # ParallelEnv workers, or a batch not started yet
+    return [e._env.unwrapped.np_random for e in envs]
+
+
 def _env_state(env) -> dict | None:
-    """Internal state of a base env that can be restored exactly (the toy), else None."""
+    """Internal state of a base env that can be restored: the toy's whole state; a Fetch env's
+    random generators (MuJoCo's state is not saved, so the episodes in flight restart, but the
+    goals and object positions continue the run's sequence instead of starting it again)."""
     base = env.base_env
     if isinstance(base, PointMassEnv):
         return {"pos": base._pos.clone(), "goal": base._goal.clone(),
                 "count": base._count.clone(), "rng": base.rng.get_state()}
-    return None
+    generators = _gym_generators(base)
+    if generators is None:
+        return None
+    return {"np_random": [g.bit_generator.state for g in generators]}
 
 
 def _load_env_state(env, state: dict | None) -> None:
     base = env.base_env
-    if state is None or not isinstance(base, PointMassEnv):
+    if state is None:
+        return  # a checkpoint from before Fetch generators were saved: the sequence restarts
+    if isinstance(base, PointMassEnv):
+        base._pos, base._goal, base._count = state["pos"], state["goal"], state["count"]
+        base.rng.set_state(state["rng"])
         return
-    base._pos, base._goal, base._count = state["pos"], state["goal"], state["count"]
-    base.rng.set_state(state["rng"])
+    generators = _gym_generators(base)
+    saved = state.get("np_random")
+    if generators is None or saved is None:
+        return
+    if len(saved) != len(generators):
+        raise ValueError(f"the checkpoint holds {len(saved)} env generators, the env has {len(generators)}")
+    for g, s in zip(generators, saved):
+        g.bit_generator.state = s
 
 
 class Trainer:
@@ -689,13 +718,16 @@ class Trainer:
             self.collector.load_state_dict(state["collector"], strict=False)
         # else: new worker processes number their trajectories from 0 again, so a kept step
         # could look continued by an unrelated episode; the builder starts empty instead
-        if state["env"] is not None:
+        if state["env"] is not None and "pos" in state["env"]:
             # The env's internal state is restorable (the toy): continue the saved
             # trajectories instead of the fresh ones the collector starts on load.
             _load_env_state(self.env, state["env"])
             self.collector._carrier.update(state["carrier"])
         else:
-            # Otherwise (Fetch: MuJoCo state not saved) the episodes in flight restart; the
+            # Fetch: the goals and object positions continue the saved sequence from the
+            # next reset on (the episode the collector started on load is a fresh seed's).
+            _load_env_state(self.env, state["env"])
+            # MuJoCo's state is not saved, so the episodes in flight restart; the
             # new trajectory ids make the TransitionBuilder drop the steps it kept, and
             # hindsight buffers drop the rows they held for those episodes' ends.
             for rb in self.buffers.values():
