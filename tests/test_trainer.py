@@ -346,3 +346,46 @@ def test_an_extended_resume_keeps_the_incentive_horizon_it_started_with(tmp_path
     assert (again.cfg.total_frames, again.cfg.agent.total_steps) == (2 * cfg.total_frames, cfg.total_frames)
     with pytest.raises(ValueError, match="already trained"):
         Trainer.resume(tmp_path, total_frames=cfg.total_frames)
+
+
+def test_object_move_rate_by_hand():
+    from tensordict import TensorDict
+
+    from torchrl_has import _keys
+    from torchrl_has.train import batch_metrics
+
+    ag = torch.zeros(4, 3)
+    step = torch.tensor([[0.002, 0, 0], [0.0005, 0, 0], [0, 0, 0], [0, -0.0008, -0.0008]])  # 2 mm, 0.5 mm, 0, 1.13 mm
+    batch = TensorDict({_keys.ACHIEVED_GOAL: ag,
+                        "next": {_keys.ACHIEVED_GOAL: ag + step, _keys.IS_SUCCESS: torch.zeros(4, 1),
+                                 _keys.DONE: torch.zeros(4, 1, dtype=torch.bool)}}, [4])
+    assert batch_metrics(batch, object_task=True)["train/object_move_rate"] == pytest.approx(0.5)
+    assert "train/object_move_rate" not in batch_metrics(batch)
+
+
+def test_has_object_names_the_tasks_with_an_object():
+    from torchrl_has.envs import has_object
+    from torchrl_has.settings import ConfigError
+
+    assert [has_object(t) for t in ("FetchPush", "FetchPickAndPlace-v4", "FetchSlide", "FetchReach", "PointMass")] == \
+        [True, True, True, False, False]
+    with pytest.raises(ConfigError):
+        has_object("FetchJump")
+
+
+def test_a_push_run_logs_how_often_the_object_moves(tmp_path):
+    logged: dict[str, float] = {}
+    cfg = recipe_config(*FETCH_TINY, "env.task=FetchPush", "collector.total_frames=75")
+    trainer = Trainer(cfg, log_metrics=lambda m, step: logged.update(m))
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    assert 0.0 <= logged["train/object_move_rate"] <= 1.0
+    reach: dict[str, float] = {}
+    trainer = Trainer(recipe_config(*FETCH_TINY, "collector.total_frames=75"), log_metrics=lambda m, step: reach.update(m))
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    assert "train/goal_visit_rate" in reach and "train/object_move_rate" not in reach

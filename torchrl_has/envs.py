@@ -55,6 +55,7 @@ __all__ = [
     "PointMassEnv",
     "goal_reward",
     "goal_threshold",
+    "has_object",
     "make_env",
 ]
 
@@ -77,6 +78,17 @@ def _canonical_task(task: str) -> str:
             return name
     raise ConfigError("task", task, f"one of {TASKS} (a Fetch task may carry its "
                       f"gymnasium-robotics suffix, e.g. 'FetchPush-{_FETCH_VERSION}')")
+
+
+def has_object(task: str) -> bool:
+    """Whether the task's achieved goal is an object's position (Push, PickAndPlace, Slide)
+    rather than the gripper's (Reach) or the point mass's.
+
+    Example:
+        >>> has_object("FetchPush-v4"), has_object("FetchReach")
+        (True, False)
+    """
+    return _canonical_task(task) in ("FetchPush", "FetchPickAndPlace", "FetchSlide")
 
 
 def goal_threshold(task: str) -> float:

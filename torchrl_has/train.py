@@ -42,7 +42,7 @@ from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
 from torchrl_has.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from torchrl_has.collectors import COLLECTOR_KINDS, as_rows, make_collector
 from torchrl_has.data import GoalRelabelBuffer, KeySelectingStorage, her_ratio, option_run_lengths, switch_rate
-from torchrl_has.envs import GoalReward, PointMassEnv, make_env
+from torchrl_has.envs import GoalReward, PointMassEnv, has_object, make_env
 from torchrl_has.evaluation import evaluate
 from torchrl_has.flat import FlatSACAgent, SACConfig
 from torchrl_has.hiro import HIROAgent, HIROConfig, subgoal_indices
@@ -485,6 +485,7 @@ class Trainer:
         self.env = make_train_env(cfg, seed=cfg.seed, num_envs=cfg.num_envs)
         self.eval_env = make_train_env(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval_envs)
         self.max_eval_steps = episode_limit(self.env, cfg.action_repeat)
+        self.object_task = has_object(cfg.task)
         self.agent = make_agent(self.env, cfg)
         # one env per worker for the multi-process kinds (self.env then only gives the specs)
         self.collector = make_collector(
@@ -616,7 +617,7 @@ class Trainer:
         for name, transitions in self.agent.transitions(batch).items():
             if transitions.numel():
                 self.buffers[name].extend(transitions)
-        metrics = batch_metrics(batch)
+        metrics = batch_metrics(batch, object_task=self.object_task)
         if self.cfg.algorithm == "has":
             metrics["has/incentive"] = self.agent.termination.incentive()
         return metrics
@@ -821,12 +822,24 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, **kwargs) -> dict
     return result
 
 
-def batch_metrics(batch: TensorDictBase) -> dict[str, float]:
-    """Training-episode and scheduling metrics of one collector batch."""
+# an object's step of more than this (metres) counts as the agent moving it
+OBJECT_MOVE_THRESHOLD = 1e-3
+
+
+def batch_metrics(batch: TensorDictBase, *, object_task: bool = False) -> dict[str, float]:
+    """Training-episode and scheduling metrics of one collector batch.
+
+    ``object_task``: the achieved goal is an object's position (Push, PickAndPlace, Slide),
+    so ``train/object_move_rate`` is the share of env steps in which the object moved more
+    than :data:`OBJECT_MOVE_THRESHOLD`: whether exploration touches the object at all.
+    """
     metrics: dict[str, float] = {}
     # share of env steps that end with the goal condition holding: whether exploration
     # finds the reward at all (HAS-SPEC: a high level that never sees it cannot learn)
     metrics["train/goal_visit_rate"] = batch.get(("next", _keys.IS_SUCCESS)).float().mean().item()
+    if object_task:
+        step = batch.get(("next", _keys.ACHIEVED_GOAL)) - batch.get(_keys.ACHIEVED_GOAL)
+        metrics["train/object_move_rate"] = (step.norm(dim=-1) > OBJECT_MOVE_THRESHOLD).float().mean().item()
     done = batch.get(("next", _keys.DONE))
     if done.any():
         success = batch.get(("next", _keys.IS_SUCCESS))[done.squeeze(-1)]
