@@ -1,8 +1,8 @@
 # @package _global_
 # HAS with the paper read literally and the spec's constants: every setting in which the
 # defaults depart from them (README, "Settings that differ from the paper's literal reading"),
-# set back in one place. Not yet measured as one variant; its settings' earlier rows are in
-# docs/RESULTS.md.
+# set back in one place. On FetchReach at 30k steps, seed 0, it scored 0.00 (docs/RESULTS.md,
+# tenth session); its settings' earlier rows are there too.
 variant_name: has_paper
 scheduler:
   option_dim: 6
