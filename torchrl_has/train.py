@@ -719,7 +719,7 @@ class Trainer:
             self.collector.load_state_dict(state["collector"], strict=False)
         # else: new worker processes number their trajectories from 0 again, so a kept step
         # could look continued by an unrelated episode; the builder starts empty instead
-        if state["env"] is not None and "pos" in state["env"]:
+        if state["env"] is not None and isinstance(self.env.base_env, PointMassEnv):
             # The env's internal state is restorable (the toy): continue the saved
             # trajectories instead of the fresh ones the collector starts on load.
             _load_env_state(self.env, state["env"])
