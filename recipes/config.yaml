@@ -17,6 +17,8 @@ resume: null                # a run directory: continue that run from its checkp
 env:
   task: FetchReach          # FetchReach | FetchPush | FetchPickAndPlace | FetchSlide | PointMass
   num_envs: 1               # per collector worker
+  reward: goal              # goal (sparse goal reward, the spec's) | contact (also 0 where the object
+                            # moves: Sec. 4.1 read literally; object tasks, no her)
 
 collector:
   total_frames: 6000        # env steps of training; also T of the interruption incentive (Eq. 8)

@@ -26,6 +26,7 @@ KEYS = {
     "collector.total_frames": "total_frames",
     "collector.frames_per_batch": "frames_per_batch",
     "env.num_envs": "num_envs",
+    "env.reward": "reward",
     "collector.kind": "collector_kind",
     "collector.workers": "collector_workers",
     "collector.ray_address": "collector_ray_address",

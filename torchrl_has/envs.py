@@ -47,9 +47,11 @@ from torchrl.envs import (
 )
 
 from torchrl_has.settings import ConfigError
+from torchrl_has.transforms.contact import ObjectContactReward
 
 __all__ = [
     "FETCH_TASKS",
+    "REWARDS",
     "TASKS",
     "GoalReward",
     "PointMassEnv",
@@ -61,6 +63,9 @@ __all__ = [
 
 FETCH_TASKS: tuple[str, ...] = ("FetchReach", "FetchPush", "FetchPickAndPlace", "FetchSlide")
 TASKS: tuple[str, ...] = FETCH_TASKS + ("PointMass",)
+# goal: the sparse goal reward (the spec's reading of Sec. 4.1); contact: also no penalty on
+# steps that move the object (the sentence read literally; object tasks only)
+REWARDS: tuple[str, ...] = ("goal", "contact")
 
 # The gymnasium-robotics version suffix of the MuJoCo (not mujoco-py) Fetch tasks.
 _FETCH_VERSION = "v4"
@@ -437,6 +442,7 @@ def make_env(
     num_envs: int = 1,
     parallel: bool = False,
     reward_scale: float = 0.1,
+    reward: str = "goal",
     device: str | torch.device = "cpu",
     **toy_kwargs: Any,
 ) -> TransformedEnv:
@@ -462,6 +468,11 @@ def make_env(
         parallel: use worker processes (``ParallelEnv``) for batched Fetch tasks.
         reward_scale: the reward is ``-reward_scale`` per step unless the goal holds,
             then ``0`` (> 0).
+        reward: ``"goal"`` (the default: the sparse goal reward above) or ``"contact"``:
+            also ``0`` on steps that move the object
+            (:class:`~torchrl_has.transforms.ObjectContactReward`, appended after the
+            reward is scaled; Push, PickAndPlace and Slide only). :func:`goal_reward`
+            recomputes the goal part only.
         device: the device of the output tensordicts.
         **toy_kwargs: keyword arguments of :class:`PointMassEnv` (e.g. ``goal_radius``,
             ``random_goal``); only valid for ``"PointMass"``.
@@ -470,7 +481,8 @@ def make_env(
         A :class:`~torchrl.envs.TransformedEnv`.
 
     Raises:
-        ValueError: on an unknown task, ``num_envs < 1`` or ``reward_scale <= 0``.
+        ValueError: on an unknown task or reward, ``num_envs < 1``, ``reward_scale <= 0``,
+            or ``reward="contact"`` on a task without an object.
         TypeError: when ``toy_kwargs`` are given for a Fetch task.
 
     Example:
@@ -485,6 +497,12 @@ def make_env(
     valid_scale = isinstance(reward_scale, (int, float)) and math.isfinite(reward_scale)
     if not (valid_scale and reward_scale > 0):
         raise ValueError(f"reward_scale must be a finite number > 0; got {reward_scale!r}.")
+    if reward not in REWARDS:
+        raise ConfigError("reward", reward, f"one of {REWARDS}")
+    if reward == "contact" and not has_object(task):
+        raise ConfigError("reward", reward, "'goal' when task has no object (the contact reading "
+                          "waives the penalty where the object moves; Push, PickAndPlace, Slide)",
+                          related=("task",))
 
     if task == "PointMass":
         batch_size = () if num_envs == 1 else (num_envs,)
@@ -520,6 +538,8 @@ def make_env(
         StepCounter(),
         InitTracker(),
     ]
+    if reward == "contact":
+        transforms.append(ObjectContactReward())
     env = TransformedEnv(base, Compose(*transforms))
     if seed is not None:
         env.set_seed(seed)

@@ -42,7 +42,7 @@ from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
 from torchrl_has.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from torchrl_has.collectors import COLLECTOR_KINDS, as_rows, make_collector
 from torchrl_has.data import GoalRelabelBuffer, KeySelectingStorage, her_ratio, option_run_lengths, switch_rate
-from torchrl_has.envs import GoalReward, PointMassEnv, has_object, make_env
+from torchrl_has.envs import REWARDS, GoalReward, PointMassEnv, has_object, make_env
 from torchrl_has.evaluation import evaluate
 from torchrl_has.flat import FlatSACAgent, SACConfig
 from torchrl_has.hiro import HIROAgent, HIROConfig, subgoal_indices
@@ -50,7 +50,7 @@ from torchrl_has.moc import MOCAgent, MOCConfig
 from torchrl_has.adinfo import AdInfoAgent, AdInfoConfig
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
-from torchrl_has.transforms import OptionScheduler, SubgoalTransition
+from torchrl_has.transforms import OBJECT_MOVE_THRESHOLD, OptionScheduler, SubgoalTransition
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +111,10 @@ class TrainConfig:
 
     Attributes:
         task: a task of :data:`torchrl_has.envs.TASKS`.
+        reward: ``"goal"`` (the sparse goal reward, the spec's reading of the paper's
+            Sec. 4.1) or ``"contact"`` (also no penalty on steps that move the object: the
+            sentence read literally; object tasks, without hindsight relabelling); see
+            :class:`~torchrl_has.transforms.ObjectContactReward`.
         seed: seeds torch, numpy, python and the envs.
         algorithm: ``"has"``, ``"sac"`` (flat SAC; SACR with ``action_repeat > 1``) or
             ``"hiro"`` (HIRO; HRAC with ``hiro.adjacency``), ``"moc"`` (MOC) or
@@ -147,6 +151,7 @@ class TrainConfig:
     """
 
     task: str = "FetchReach"
+    reward: str = "goal"
     seed: int = 0
     algorithm: str = "has"
     action_repeat: int = 1
@@ -180,6 +185,10 @@ class TrainConfig:
         from torchrl_has.envs import _canonical_task
 
         _canonical_task(self.task)
+        check_choice("reward", self.reward, REWARDS)
+        if self.reward == "contact" and not has_object(self.task):
+            raise ConfigError("reward", self.reward, "'goal' when task has no object (the contact "
+                              "reading waives the penalty where the object moves)", related=("task",))
         check_choice("algorithm", self.algorithm, ALGORITHMS)
         # numpy seeds are 32-bit, and the evaluation env takes seed + 10000
         check_range("seed", self.seed, 0, 2**32 - 1 - EVAL_SEED_OFFSET)
@@ -247,6 +256,10 @@ class TrainConfig:
             raise ConfigError("her.enabled", True, "false with algorithm='adinfo' (its option network's "
                               "importance weights hold the behaviour density of the stored goal)",
                               related=("algorithm",))
+        if self.her.enabled and self.reward == "contact":
+            raise ConfigError(
+                "her.enabled", True, "false with reward='contact': a relabelled reward is "
+                "recomputed from goals and would lose the contact waiver", related=("reward",))
         if self.her.enabled and self.action_repeat > 1:
             raise ConfigError(
                 "her.enabled", True, "false with action_repeat > 1: FrameSkipTransform keeps "
@@ -288,18 +301,18 @@ def episode_limit(env, action_repeat: int = 1) -> int:
     return math.ceil(steps / action_repeat)
 
 
-def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int):
+def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int, reward: str = "goal"):
     """The task's env with the HAS scheduler transform appended."""
-    env = make_env(task, seed=seed, num_envs=num_envs)
+    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward)
     # anchored skills: the env carries each option's origin state too
     origin = _keys.STATE if agent.discriminator_input == "displacement" else None
     env.append_transform(OptionScheduler(agent.option_dim, agent.k, discrete=agent.discrete, origin_key=origin))
     return env
 
 
-def make_hiro_env(task: str, hiro: HIROConfig, *, seed: int, num_envs: int):
+def make_hiro_env(task: str, hiro: HIROConfig, *, seed: int, num_envs: int, reward: str = "goal"):
     """The task's env with HIRO's goal-transition transform appended."""
-    env = make_env(task, seed=seed, num_envs=num_envs)
+    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward)
     env.append_transform(SubgoalTransition(subgoal_indices(task, hiro.subgoal_space), hiro.c, hiro.subgoal_scale))
     return env
 
@@ -308,20 +321,20 @@ def make_train_env(cfg: TrainConfig, *, seed: int, num_envs: int):
     """HAS: the scheduler transform; HIRO: the goal transition; SACR: TorchRL's
     FrameSkipTransform (rewards summed)."""
     if cfg.algorithm == "has":
-        return make_has_env(cfg.task, cfg.agent, seed=seed, num_envs=num_envs)
+        return make_has_env(cfg.task, cfg.agent, seed=seed, num_envs=num_envs, reward=cfg.reward)
     if cfg.algorithm == "hiro":
-        return make_hiro_env(cfg.task, cfg.hiro, seed=seed, num_envs=num_envs)
+        return make_hiro_env(cfg.task, cfg.hiro, seed=seed, num_envs=num_envs, reward=cfg.reward)
     if cfg.algorithm == "moc":
         # option-critic: a decision (termination, then maybe a new option) at every step
-        env = make_env(cfg.task, seed=seed, num_envs=num_envs)
+        env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward)
         env.append_transform(OptionScheduler(cfg.moc.num_options, k=1, discrete=True))
         return env
     if cfg.algorithm == "adinfo":
         # the gating picks an option every option_interval steps and keeps it between
-        env = make_env(cfg.task, seed=seed, num_envs=num_envs)
+        env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward)
         env.append_transform(OptionScheduler(cfg.adinfo.num_options, cfg.adinfo.option_interval, discrete=True))
         return env
-    env = make_env(cfg.task, seed=seed, num_envs=num_envs)
+    env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward)
     if cfg.action_repeat > 1:
         env.append_transform(FrameSkipTransform(cfg.action_repeat))
     return env
@@ -820,10 +833,6 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, **kwargs) -> dict
         trainer.close()
     result["agent"] = trainer.agent
     return result
-
-
-# an object's step of more than this (metres) counts as the agent moving it
-OBJECT_MOVE_THRESHOLD = 1e-3
 
 
 def batch_metrics(batch: TensorDictBase, *, object_task: bool = False) -> dict[str, float]:
