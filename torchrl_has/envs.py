@@ -96,6 +96,17 @@ def has_object(task: str) -> bool:
     return _canonical_task(task) in ("FetchPush", "FetchPickAndPlace", "FetchSlide")
 
 
+def check_reward(reward: str, task: str) -> None:
+    """Raises a :class:`~torchrl_has.settings.ConfigError` unless ``reward`` is one of
+    :data:`REWARDS` and applies to ``task`` (``"contact"`` needs an object)."""
+    if reward not in REWARDS:
+        raise ConfigError("reward", reward, f"one of {REWARDS}")
+    if reward == "contact" and not has_object(task):
+        raise ConfigError("reward", reward, "'goal' when task has no object (the contact reading "
+                          "waives the penalty where the object moves; Push, PickAndPlace, Slide)",
+                          related=("task",))
+
+
 def goal_threshold(task: str) -> float:
     """Returns the distance under which a task counts its goal as reached.
 
@@ -497,12 +508,7 @@ def make_env(
     valid_scale = isinstance(reward_scale, (int, float)) and math.isfinite(reward_scale)
     if not (valid_scale and reward_scale > 0):
         raise ValueError(f"reward_scale must be a finite number > 0; got {reward_scale!r}.")
-    if reward not in REWARDS:
-        raise ConfigError("reward", reward, f"one of {REWARDS}")
-    if reward == "contact" and not has_object(task):
-        raise ConfigError("reward", reward, "'goal' when task has no object (the contact reading "
-                          "waives the penalty where the object moves; Push, PickAndPlace, Slide)",
-                          related=("task",))
+    check_reward(reward, task)
 
     if task == "PointMass":
         batch_size = () if num_envs == 1 else (num_envs,)

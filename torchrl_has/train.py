@@ -42,7 +42,7 @@ from torchrl_has.agent import HASAgent, HASConfig, NonFiniteError
 from torchrl_has.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from torchrl_has.collectors import COLLECTOR_KINDS, as_rows, make_collector
 from torchrl_has.data import GoalRelabelBuffer, KeySelectingStorage, her_ratio, option_run_lengths, switch_rate
-from torchrl_has.envs import REWARDS, GoalReward, PointMassEnv, has_object, make_env
+from torchrl_has.envs import GoalReward, PointMassEnv, check_reward, has_object, make_env
 from torchrl_has.evaluation import evaluate
 from torchrl_has.flat import FlatSACAgent, SACConfig
 from torchrl_has.hiro import HIROAgent, HIROConfig, subgoal_indices
@@ -185,10 +185,7 @@ class TrainConfig:
         from torchrl_has.envs import _canonical_task
 
         _canonical_task(self.task)
-        check_choice("reward", self.reward, REWARDS)
-        if self.reward == "contact" and not has_object(self.task):
-            raise ConfigError("reward", self.reward, "'goal' when task has no object (the contact "
-                              "reading waives the penalty where the object moves)", related=("task",))
+        check_reward(self.reward, self.task)
         check_choice("algorithm", self.algorithm, ALGORITHMS)
         # numpy seeds are 32-bit, and the evaluation env takes seed + 10000
         check_range("seed", self.seed, 0, 2**32 - 1 - EVAL_SEED_OFFSET)
