@@ -8,6 +8,7 @@ defaults:
   - variant: has            # has | has_incentive | has_dynamic | hidio | has_static | has_co | sac | sacr
                             # the subgoal baselines: hiro | hrac; discrete options: moc | adinfo
                             # beyond the paper: has_her | sac_her (hindsight relabelling)
+                            # controls: has_fixed (HAS over fixed, non-learned skills)
 
 seed: 0
 algorithm: has              # has | sac | hiro | moc | adinfo (set by the variant)
@@ -64,6 +65,8 @@ low_level:
   input: state              # state (goal-free skills) | observation (state ++ goal)
   action_scale: 0.5         # the intra-option policy acts in this fraction of the action box
   alpha: null               # null: entropy coefficient tuned (from optim.alpha_init); a number: fixed
+  skills: learned           # learned (HAS) | fixed: no learned skills, the option is the action's
+                            # command (a control: the high level alone learns; option_dim <= action size)
 
 discriminator:
   input: displacement       # displacement (s' - s at the option's start: anchored skills)

@@ -59,6 +59,7 @@ KEYS = {
     "low_level.input": "agent.low_level_input",
     "low_level.action_scale": "agent.low_level_action_scale",
     "low_level.alpha": "agent.low_level_alpha",
+    "low_level.skills": "agent.low_level_skills",
     "network.hidden": "agent.hidden",
     "optim.gamma_high": "agent.gamma_high",
     "optim.gamma_low": "agent.gamma_low",

@@ -165,3 +165,28 @@ def test_the_incentive_in_the_target_follows_the_acting_termination_step():
     assert agent.high_loss.target_incentive() == 0.0
     # static scheduling's target is beta = 1 already: the setting is inert there
     assert _agent(termination="always", incentive_in_target=True).high_loss.target_incentive is None
+
+
+def test_fixed_skills_leave_the_high_level_the_only_learner():
+    agent = _agent(low_level_skills="fixed", low_level_action_scale=0.5)
+    assert agent.learners() == {"high": "high"} and set(agent.optimizers) == {"high"}
+    assert agent.low_loss is None and agent.discriminator is None
+    assert set(agent.sample_keys()) == {"high"}
+    td = _steps(torch.zeros(3))
+    td[_keys.OPTION] = td[_keys.PREV_OPTION]  # the kept option acts
+    with torch.no_grad():
+        action = agent.policy(td)[_keys.ACTION]
+    # a = 0.5 * o on the option's dims of the halved box [-0.5, 0.5]^3, 0 on the third
+    torch.testing.assert_close(action, torch.tensor([[0.15, -0.25, 0.0]]).expand(4, ACT), rtol=0, atol=1e-6)
+    # the built-in observe keeps the norms (no discriminator statistics to update)
+    agent.observe(_steps(torch.zeros(3)).update({"next": _steps(torch.zeros(3)).select(_keys.OBSERVATION, _keys.STATE)}))
+
+
+def test_fixed_skills_are_refused_with_discrete_options_or_an_option_beyond_the_action():
+    with pytest.raises(ValueError, match="low_level_skills must be 'learned' with discrete=True"):
+        HASConfig(low_level_skills="fixed", discrete=True, termination="learned").validate()
+    with pytest.raises(ValueError, match="option_dim must be at most the action's size \\(3\\)"):
+        HASAgent(HASConfig(option_dim=4, low_level_skills="fixed", hidden=(8,), **MOTION), obs_dim=OBS,
+                 state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
+    with pytest.raises(ValueError, match="low_level_skills must be one of"):
+        HASConfig(low_level_skills="none").validate()

@@ -162,3 +162,24 @@ def test_bad_dims_raise():
         make_critic(OBS_DIM, 0, hidden=(8,))
     with pytest.raises(ValueError, match="num_options"):
         make_discrete_critic(OBS_DIM, 0, hidden=(8,))
+
+
+def test_a_fixed_skill_scales_the_option_into_the_box_and_centres_the_rest():
+    from torchrl_has.modules import FixedSkill
+
+    box = Bounded(low=torch.tensor([-2.0, 0.0, -1.0]), high=torch.tensor([2.0, 1.0, 3.0]))
+    skill = FixedSkill(2, box)
+    option = torch.tensor([[1.0, -1.0], [0.5, 0.0], [-3.0, 2.0]])  # the last outside [-1, 1]
+    action = skill(TensorDict({"option": option}, [3]))["action"]
+    # centres (0, 0.5, 1), half-widths (2, 0.5); dims past n stay at the centre
+    expected = torch.tensor([[2.0, 0.0, 1.0], [1.0, 0.5, 1.0], [-2.0, 1.0, 1.0]])
+    torch.testing.assert_close(action, expected, rtol=0, atol=1e-6)
+    assert skill.in_keys == ["option"] and skill.out_keys == ["action"]
+    assert not list(skill.parameters())  # nothing to learn
+
+
+def test_a_fixed_skill_refuses_an_option_larger_than_the_action():
+    from torchrl_has.modules import FixedSkill
+
+    with pytest.raises(ValueError, match="option_dim \\(3\\) must be at most the action's size \\(2\\)"):
+        FixedSkill(3, spec())

@@ -63,6 +63,8 @@ def _learner_params(trainer: Trainer) -> dict[str, list[torch.Tensor]]:
         if agent.adjacency_net is not None:
             groups["adjacency"] = list(agent.adjacency_net.parameters())
         return groups
+    if agent.fixed_skills:
+        return {"high": list(agent.high_loss.parameters())}
     groups = {
         "low": list(agent.low_loss.parameters()),
         "high": list(agent.high_loss.parameters()),
@@ -80,7 +82,9 @@ def test_the_paper_variants_are_all_there():
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_every_variant_trains_each_learner(variant):
-    extra = {"hiro": HIRO_TINY, "hrac": HIRO_TINY, "moc": MOC_TINY}.get(variant, [])
+    # has_fixed: PointMass's action is 2-D, so are its options
+    extra = {"hiro": HIRO_TINY, "hrac": HIRO_TINY, "moc": MOC_TINY,
+             "has_fixed": ["scheduler.option_dim=2"]}.get(variant, [])
     cfg = recipe_config(f"variant={variant}", *TINY, *extra)
     trainer = Trainer(cfg)
     before = {k: [p.detach().clone() for p in v] for k, v in _learner_params(trainer).items()}
@@ -102,6 +106,8 @@ def test_variant_settings_reach_the_config():
     hidio = recipe_config("variant=hidio").agent
     assert (hidio.termination, hidio.discriminator_input) == ("always", "state_action")
     assert recipe_config("variant=has_static").agent.k == 1
+    fixed = recipe_config("variant=has_fixed").agent
+    assert (fixed.low_level_skills, fixed.low_level_action_scale, fixed.termination) == ("fixed", 1.0, "adaptive")
     co = recipe_config("variant=has_co").agent
     assert co.discrete and co.termination == "learned"
     sacr = recipe_config("variant=sacr")

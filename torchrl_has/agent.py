@@ -25,6 +25,7 @@ from torchrl.objectives import SoftUpdate, ValueEstimators
 from torchrl_has import _keys
 from torchrl_has.modules import (
     DecisionGate,
+    FixedSkill,
     HASTermination,
     IntrinsicReward,
     ObservationNorm,
@@ -52,6 +53,7 @@ from torchrl_has.objectives import (
 
 BETA_SCALES = ("none", "q_gap")
 LOW_LEVEL_INPUTS = ("observation", "state")
+LOW_LEVEL_SKILLS = ("learned", "fixed")
 
 
 @dataclass
@@ -106,6 +108,13 @@ class HASConfig:
         low_level_action_scale: the intra-option policy acts in this fraction of the
             env's action box, around its centre (1: the whole box). It bounds how far a
             skill moves per step.
+        low_level_skills: ``"learned"`` (HAS): the intra-option policy is learned on the
+            discriminator's intrinsic reward; ``"fixed"``: a control without the layer of
+            learned skills, the option read as the action's command
+            (:class:`~torchrl_has.modules.FixedSkill`: a[:n] = the scaled box's centre +
+            half-width * o), so no low level or discriminator is built or trained and
+            only the high level learns. Needs continuous options with n at most the
+            action's size.
         hidden: hidden layer sizes of every network.
         gamma_high: discount per decision; gamma_low: per env step.
         tau: soft target update rate; lr: Adam learning rate of every learner.
@@ -133,6 +142,7 @@ class HASConfig:
     low_level_input: str = "state"
     low_level_alpha: float | None = None
     low_level_action_scale: float = 0.5
+    low_level_skills: str = "learned"
     hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
     gamma_high: float = 0.99
     gamma_low: float = 0.99
@@ -161,6 +171,11 @@ class HASConfig:
         check_choice("beta_scale", self.beta_scale, BETA_SCALES)
         check_choice("eval_switch", self.eval_switch, EVAL_SWITCHES)
         check_choice("low_level_input", self.low_level_input, LOW_LEVEL_INPUTS)
+        check_choice("low_level_skills", self.low_level_skills, LOW_LEVEL_SKILLS)
+        if self.low_level_skills == "fixed" and self.discrete:
+            raise ConfigError("low_level_skills", "fixed",
+                              "'learned' with discrete=True: a fixed skill reads a continuous "
+                              "option as the action's command", related=("discrete",))
         check_choice("discriminator_input", self.discriminator_input, INPUT_FORMS)
         if self.discriminator_homogeneous and (self.discriminator_input != "state_difference"
                                                or self.discrete):
@@ -265,6 +280,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         super().__init__()
         config.validate()
         self.config = config
+        self._segment_goals, self._fast_losses = segment_goals, fast_losses
         n, hidden = config.option_dim, tuple(config.hidden)
         action_dim = action_spec.shape[-1]
 
@@ -343,6 +359,9 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
 
         low_spec = scaled_box(action_spec, config.low_level_action_scale)
+        if self.fixed_skills:
+            self._init_fixed_skills(config, n, low_spec)
+            return
         # anchored skills: the low level's reward depends on the displacement too
         self.intra_policy = make_intra_option_policy(
             low_obs_dim, n, low_spec, hidden=hidden, obs_key=low_obs_key,
@@ -401,6 +420,31 @@ class HASAgent(OptimizersMixin, nn.Module):
             else self.high_loss
         )
 
+    def _init_fixed_skills(self, config: HASConfig, n: int, low_spec: Bounded) -> None:
+        """The control without learned skills: pi_o is :class:`FixedSkill`, and the high
+        level (with HAS-CO's termination, were it discrete) is the only learner."""
+        if n > low_spec.shape[-1]:
+            raise ConfigError("option_dim", n, f"at most the action's size ({low_spec.shape[-1]}) "
+                              "with low_level_skills='fixed'", related=("low_level_skills",))
+        self.intra_policy = FixedSkill(n, low_spec)
+        self.low_loss = self.discriminator = self.intrinsic_reward = self.discriminator_loss = None
+        _ = self.high_loss.target_entropy
+        self.builder = TransitionBuilder(config.k, segment_goals=self._segment_goals)
+        self.policy = TensorDictSequential(
+            *self._norms(), *self._displacement_modules("previous"), DecisionGate(self.option_policy),
+            self.termination, *self._displacement_modules("active"), self.intra_policy,
+        )
+        updater = ForeachSoftUpdate if self._fast_losses else SoftUpdate
+        self.target_updaters = {"high": updater(self.high_loss, tau=config.tau)}
+        self.optimizers = {"high": adam(self.high_loss.parameters(), config.lr)}
+        self._low_forward = None
+        self._high_forward = FastSACLoss(self.high_loss) if self._fast_losses else self.high_loss
+
+    @property
+    def fixed_skills(self) -> bool:
+        """The control without learned skills (``low_level_skills="fixed"``)."""
+        return self.config.low_level_skills == "fixed"
+
     @property
     def anchored(self) -> bool:
         """Anchored skills (``discriminator_input="displacement"``): the env must carry the
@@ -421,7 +465,8 @@ class HASAgent(OptimizersMixin, nn.Module):
             norm.update(batch)
         if self.displacement is not None:
             self.displacement_norm.update(self.displacement(batch.exclude("next")))
-        self.discriminator.update_norm(batch)
+        if self.discriminator is not None:
+            self.discriminator.update_norm(batch)
 
     def set_training_step(self, step: int) -> None:
         """t of the interruption incentive: the global env-step count."""
@@ -431,10 +476,12 @@ class HASAgent(OptimizersMixin, nn.Module):
     def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
         """Splits a collector batch into the low-level and high-level transitions."""
         low, high = self.builder(batch)
-        return {"low": low, "high": high}
+        return {"high": high} if self.fixed_skills else {"low": low, "high": high}
 
     def learners(self) -> dict[str, str]:
         """Learner name -> the replay buffer it samples from."""
+        if self.fixed_skills:
+            return {"high": "high"}
         return {"low": "low", "high": "high", "discriminator": "low"}
 
     def sample_keys(self) -> dict[str, list]:
@@ -445,9 +492,6 @@ class HASAgent(OptimizersMixin, nn.Module):
             return [key for k in norm.in_keys
                     for key in (k, ("next", k) if isinstance(k, str) else ("next", *k))]
 
-        low = [*self.low_loss.in_keys, *self.intrinsic_reward.in_keys, *self.discriminator_loss.in_keys]
-        if self.displacement is not None:
-            low += [*self.displacement.in_keys, ("next", _keys.STATE)]
         high = list(self.high_loss.in_keys)
         if self.displacement is not None:
             high += [*self.displacement.in_keys, ("next", _keys.STATE)]
@@ -455,8 +499,14 @@ class HASAgent(OptimizersMixin, nn.Module):
             high.append(("next", _keys.OPTION_LENGTH))  # where the cap forces a switch at s'
         if self.termination_loss is not None:
             high += self.termination_loss.in_keys
+        high = list(dict.fromkeys([*raw_inputs(self.obs_norm), *high]))
+        if self.fixed_skills:
+            return {"high": high}
+        low = [*self.low_loss.in_keys, *self.intrinsic_reward.in_keys, *self.discriminator_loss.in_keys]
+        if self.displacement is not None:
+            low += [*self.displacement.in_keys, ("next", _keys.STATE)]
         return {"low": list(dict.fromkeys([*raw_inputs(self._low_norm()), *low])),
-                "high": list(dict.fromkeys([*raw_inputs(self.obs_norm), *high]))}
+                "high": high}
 
     def normalize(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Writes every standardised input the networks read (``observation_norm``, and

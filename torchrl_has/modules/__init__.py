@@ -1,7 +1,7 @@
 from torchrl_has.modules.adinfo import GaussianExploration, OptionActors, OptionGate, OptionNetwork
 from torchrl_has.modules.displacement import OptionDisplacement, active_origin, option_starts
 from torchrl_has.modules.discriminator import INPUT_FORMS, IntrinsicReward, OptionDiscriminator
-from torchrl_has.modules.intra_option import make_critic, make_discrete_critic, make_intra_option_policy
+from torchrl_has.modules.intra_option import FixedSkill, make_critic, make_discrete_critic, make_intra_option_policy
 from torchrl_has.modules.moc import (
     IntraOptionGaussians,
     all_action_log_probs,
@@ -24,6 +24,7 @@ from torchrl_has.modules.termination import (
 )
 
 __all__ = [
+    "FixedSkill",
     "GaussianExploration",
     "OptionActors",
     "OptionGate",

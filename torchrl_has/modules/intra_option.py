@@ -1,7 +1,8 @@
 """The intra-option policy pi_o(a|s,o) and the critics of both levels (paper Sec. 3.1).
 
 The intra-option policy acts on the extended state (s, o): SAC's tanh-Gaussian actor over
-the concatenation of the standardised observation and the activated option. The critics
+the concatenation of the standardised observation and the activated option
+(:class:`FixedSkill` is a non-learned one, the option as the action's command). The critics
 are TorchRL ``ValueOperator``s over (s, x): x is the action for the low level, the option
 for the high level.
 """
@@ -10,7 +11,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from tensordict.nn import TensorDictModule
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Bounded
@@ -118,3 +121,58 @@ def make_discrete_critic(
         activation_class=nn.ReLU,
     )
     return TensorDictModule(net, in_keys=[obs_key], out_keys=["action_value"])
+
+
+class FixedSkill(TensorDictModuleBase):
+    """A fixed, non-learned intra-option policy: the option is the action's command.
+
+    a[:n] = c + h * o and a[n:] = c (the box's centre), for the box of centre c and
+    half-width h: on Fetch with n = 3 the option is the gripper's displacement per step
+    (the finger command stays at the centre). Kept for k steps, an option then acts as
+    flat SAC's action repeated, so HAS over fixed skills measures the scheduler and the
+    high level without the layer of learned skills (``low_level_skills="fixed"``).
+
+    Args:
+        option_dim: n, at most the action's size.
+        action_spec: the action box (one env's; the agent passes its scaled box).
+        option_key, action_key: where the option is read and the action written.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> skill = FixedSkill(2, Bounded(-0.5, 0.5, shape=(3,)))
+        >>> skill(TensorDict({"option": torch.tensor([[1.0, -0.5]])}, [1]))["action"]
+        tensor([[ 0.5000, -0.2500,  0.0000]])
+    """
+
+    def __init__(
+        self,
+        option_dim: int,
+        action_spec: Bounded,
+        *,
+        option_key: NestedKey = _keys.OPTION,
+        action_key: NestedKey = _keys.ACTION,
+    ) -> None:
+        super().__init__()
+        check_positive_int("option_dim", option_dim)
+        act_dim = action_spec.shape[-1]
+        if option_dim > act_dim:
+            raise ValueError(
+                f"fixed skills map the option onto the action: option_dim ({option_dim}) must "
+                f"be at most the action's size ({act_dim})"
+            )
+        low, high = action_spec.space.low.reshape(-1, act_dim)[0], action_spec.space.high.reshape(-1, act_dim)[0]
+        half = torch.zeros(act_dim, dtype=low.dtype)
+        half[:option_dim] = (high - low)[:option_dim] / 2
+        self.register_buffer("centre", (high + low) / 2)
+        self.register_buffer("half_width", half)
+        self.option_dim = option_dim
+        self.in_keys, self.out_keys = [option_key], [action_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        option = tensordict.get(self.in_keys[0]).clamp(-1.0, 1.0)
+        shape = (*option.shape[:-1], self.half_width.shape[0] - self.option_dim)
+        padded = torch.cat([option, option.new_zeros(shape)], -1)
+        tensordict.set(self.out_keys[0], self.centre + self.half_width * padded)
+        return tensordict
