@@ -157,6 +157,8 @@ def test_two_seeded_runs_give_identical_metrics():
     # an on-policy learner: its half-gathered PPO batch is in the checkpoint
     "moc " + " ".join(MOC_TINY),
     "adinfo",
+    # fixed skills: the high level alone is checkpointed
+    "has_fixed scheduler.option_dim=2",
 ])
 def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
     name, *extra = variant.split()
