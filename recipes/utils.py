@@ -66,6 +66,7 @@ KEYS = {
     "optim.tau": "agent.tau",
     "optim.lr": "agent.lr",
     "optim.alpha_init": "agent.alpha_init",
+    "optim.alpha_min_high": "agent.alpha_min_high",
     "her.enabled": "her.enabled",
     "her.ratio": "her.ratio",
     "her.relabels_per_transition": "her.relabels_per_transition",

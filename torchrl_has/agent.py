@@ -120,6 +120,9 @@ class HASConfig:
         tau: soft target update rate; lr: Adam learning rate of every learner.
         alpha_init: initial entropy coefficient of both SAC levels (0.1: the Fetch reward
             is -0.1 per step, and SAC's usual 1.0 would swamp it for thousands of updates).
+        alpha_min_high: ``None``: the high level's tuned entropy coefficient may fall to
+            any value; a number: a floor on it (TorchRL's ``min_alpha``), so the option
+            policy keeps exploring where the reward has not been found.
         total_steps: T of Eq. 8, the training budget in env steps.
     """
 
@@ -149,6 +152,7 @@ class HASConfig:
     tau: float = 0.005
     lr: float = 3e-4
     alpha_init: float = 0.1
+    alpha_min_high: float | None = None
     total_steps: int = 100_000
 
     def validate(self) -> None:
@@ -192,6 +196,8 @@ class HASConfig:
             check_positive_int("max_option_length", self.max_option_length, minimum=self.k)
         if self.low_level_alpha is not None:
             check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
+        if self.alpha_min_high is not None:
+            check_range("alpha_min_high", self.alpha_min_high, 0, low_open=True)
         check_range("low_level_action_scale", self.low_level_action_scale, 0, 1, low_open=True)
         check_range("eta", self.eta, 0, 1)
         check_range("ell", self.ell, 0, 1)
@@ -327,6 +333,7 @@ class HASAgent(OptimizersMixin, nn.Module):
                 self.termination_network,
                 num_options=n,
                 alpha_init=config.alpha_init,
+                min_alpha=config.alpha_min_high,
             )
             self.termination = HASTermination(
                 config.termination, termination_network=self.termination_network,
@@ -350,6 +357,7 @@ class HASAgent(OptimizersMixin, nn.Module):
                     GapScale() if config.beta_scale == "q_gap" and config.termination == "adaptive" else None
                 ),
                 alpha_init=config.alpha_init,
+                min_alpha=config.alpha_min_high,
             )
             self.termination = HASTermination.from_loss(
                 self.high_loss, config.termination, **termination_kwargs
