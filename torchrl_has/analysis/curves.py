@@ -93,6 +93,7 @@ PAPER_NAMES: dict[str, str] = {
     # beyond the paper
     "has_her": "HAS + HER",
     "sac_her": "SAC + HER",
+    "has_fixed": "HAS, fixed skills",
 }
 
 
