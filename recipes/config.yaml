@@ -20,6 +20,8 @@ env:
   num_envs: 1               # per collector worker
   reward: goal              # goal (sparse goal reward, the spec's) | contact (also 0 where the object
                             # moves: Sec. 4.1 read literally; object tasks, no her)
+  max_episode_steps: null   # time limit in env steps (null: the task's, 50 on Fetch); 51 gives k=3
+                            # whole segments, as sacr's last repeated action does
 
 collector:
   total_frames: 6000        # env steps of training; also T of the interruption incentive (Eq. 8)

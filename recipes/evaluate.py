@@ -42,7 +42,8 @@ def evaluate_switch_rules(run_dir: Path, rules: list[str], episodes: int, seed: 
         env = make_train_env(cfg, seed=seed, num_envs=1)
         try:
             torch.manual_seed(seed)
-            results[rule] = evaluate(agent.policy, env, episodes, episode_limit(env))
+            limit = episode_limit(env, cfg.action_repeat, cfg.max_episode_steps)
+            results[rule] = evaluate(agent.policy, env, episodes, limit)
         finally:
             env.close()
     return results

@@ -27,6 +27,7 @@ KEYS = {
     "collector.frames_per_batch": "frames_per_batch",
     "env.num_envs": "num_envs",
     "env.reward": "reward",
+    "env.max_episode_steps": "max_episode_steps",
     "collector.kind": "collector_kind",
     "collector.workers": "collector_workers",
     "collector.ray_address": "collector_ray_address",

@@ -147,6 +147,27 @@ def test_fetch_rewards_match_goal() -> None:
     assert nxt["step_count"][49].item() == 50 and td["step_count"][50].item() == 0
 
 
+def test_fetch_time_limit_is_a_setting() -> None:
+    # 51 steps: k = 3 then divides the episode, as SACR's repeated last action makes it
+    env = make_env("FetchReach", seed=0, max_episode_steps=51)
+    nxt = env.rollout(53, break_when_any_done=False)["next"]
+    assert nxt["truncated"].squeeze(-1).nonzero().flatten().tolist() == [50]
+    assert not nxt["terminated"].any()
+
+
+def test_pointmass_time_limit_is_its_max_steps() -> None:
+    assert make_env("PointMass", max_episode_steps=9).base_env.max_steps == 9
+    assert make_env("PointMass", max_episode_steps=9, max_steps=9).base_env.max_steps == 9
+    with pytest.raises(ValueError, match="disagree"):
+        make_env("PointMass", max_episode_steps=9, max_steps=7)
+
+
+@pytest.mark.parametrize("limit", [0, -1, 2.5, True])
+def test_bad_time_limit(limit) -> None:
+    with pytest.raises(ValueError, match=r"max_episode_steps must be an int >= 1 or None"):
+        make_env("PointMass", max_episode_steps=limit)
+
+
 def test_pointmass_goal_reached_and_truncation() -> None:
     env = make_env("PointMass", num_envs=2, seed=0)
     td = env.reset()

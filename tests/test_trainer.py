@@ -236,6 +236,7 @@ def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path)
         (["scheduler.incentive_sign=3"], "scheduler.incentive_sign must be one of"),
         (["discriminator.input=pixels"], "discriminator.input must be one of"),
         (["logger.backends=csv"], "logger.backends must be a list of strings"),
+        (["env.max_episode_steps=0"], "env.max_episode_steps must be"),
     ],
 )
 def test_a_bad_config_fails_before_any_work(overrides, message):
@@ -276,6 +277,24 @@ def _stopped_by_ctrl_c_open(cfg: TrainConfig, run_dir, at_frames: int) -> Traine
     with pytest.raises(TrainingStopped):
         trainer.run()
     return trainer
+
+
+def test_the_time_limit_reaches_the_training_and_evaluation_envs():
+    cfg = recipe_config(*FETCH_TINY, "env.max_episode_steps=51", "collector.frames_per_batch=51",
+                        "collector.total_frames=102", "collector.warmup_frames=101")
+    trainer = Trainer(cfg, None)
+    try:
+        trainer.run()
+        assert trainer.max_eval_steps == 51
+        for env in (trainer.env, trainer.eval_env):
+            truncated = env.rollout(52, trainer.agent.policy, break_when_any_done=False)["next", "truncated"]
+            # (time, 1) for the training env, (envs, time, 1) for the evaluation batch
+            steps = truncated.reshape(-1, 52).nonzero()[:, 1]
+            assert steps.tolist() == [50] * truncated.reshape(-1, 52).shape[0]
+        # two whole episodes of 17 three-step segments each
+        assert len(trainer.buffers["high"]) == 34
+    finally:
+        trainer.close()
 
 
 def test_a_fetch_run_resumes_with_fresh_episodes(tmp_path):

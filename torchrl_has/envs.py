@@ -424,8 +424,9 @@ class PointMassEnv(EnvBase):
         )
 
 
-def _make_fetch_base(task: str, device: str | torch.device) -> EnvBase:
-    """Builds one raw Fetch ``GymEnv`` that also reads ``is_success``.
+def _make_fetch_base(task: str, device: str | torch.device, max_episode_steps: int | None = None) -> EnvBase:
+    """Builds one raw Fetch ``GymEnv`` that also reads ``is_success`` (gymnasium's time
+    limit: ``max_episode_steps``, or the task's 50 when ``None``).
 
     Module-level (not a lambda) so that ``functools.partial`` of it pickles for
     :class:`~torchrl.envs.ParallelEnv` workers.
@@ -438,7 +439,8 @@ def _make_fetch_base(task: str, device: str | torch.device) -> EnvBase:
     from torchrl.envs.libs.gym import default_info_dict_reader
 
     gymnasium.register_envs(gymnasium_robotics)
-    env = GymEnv(f"{task}-{_FETCH_VERSION}", device=device)
+    limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+    env = GymEnv(f"{task}-{_FETCH_VERSION}", device=device, **limit)
     # is_success is not read by default; the spec must be per-env scalar (shape ()).
     env.set_info_dict_reader(
         default_info_dict_reader(["is_success"], spec=[Unbounded((), dtype=torch.float32)])
@@ -454,6 +456,7 @@ def make_env(
     parallel: bool = False,
     reward_scale: float = 0.1,
     reward: str = "goal",
+    max_episode_steps: int | None = None,
     device: str | torch.device = "cpu",
     **toy_kwargs: Any,
 ) -> TransformedEnv:
@@ -484,6 +487,8 @@ def make_env(
             (:class:`~torchrl_has.transforms.ObjectContactReward`, appended after the
             reward is scaled; Push, PickAndPlace and Slide only). :func:`goal_reward`
             recomputes the goal part only.
+        max_episode_steps: the episode's time limit in env steps (``None``: the task's own,
+            50 on Fetch and :class:`PointMassEnv`'s ``max_steps`` on the toy, which it sets).
         device: the device of the output tensordicts.
         **toy_kwargs: keyword arguments of :class:`PointMassEnv` (e.g. ``goal_radius``,
             ``random_goal``); only valid for ``"PointMass"``.
@@ -493,7 +498,7 @@ def make_env(
 
     Raises:
         ValueError: on an unknown task or reward, ``num_envs < 1``, ``reward_scale <= 0``,
-            or ``reward="contact"`` on a task without an object.
+            ``max_episode_steps < 1``, or ``reward="contact"`` on a task without an object.
         TypeError: when ``toy_kwargs`` are given for a Fetch task.
 
     Example:
@@ -509,8 +514,17 @@ def make_env(
     if not (valid_scale and reward_scale > 0):
         raise ValueError(f"reward_scale must be a finite number > 0; got {reward_scale!r}.")
     check_reward(reward, task)
+    if max_episode_steps is not None and (
+        isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1
+    ):
+        raise ValueError(f"max_episode_steps must be an int >= 1 or None; got {max_episode_steps!r}.")
 
     if task == "PointMass":
+        if max_episode_steps is not None:
+            if toy_kwargs.get("max_steps", max_episode_steps) != max_episode_steps:
+                raise ValueError(f"max_episode_steps={max_episode_steps} and max_steps="
+                                 f"{toy_kwargs['max_steps']} disagree; give one of them.")
+            toy_kwargs["max_steps"] = max_episode_steps
         batch_size = () if num_envs == 1 else (num_envs,)
         # Seeded below through set_seed, as for Fetch; seed=0 here only avoids
         # consuming torch's global generator when a seed is given.
@@ -524,7 +538,7 @@ def make_env(
                 f"make_env got keyword arguments {sorted(toy_kwargs)} that only apply to "
                 f"'PointMass', not to {task!r}."
             )
-        maker = functools.partial(_make_fetch_base, task, device)
+        maker = functools.partial(_make_fetch_base, task, device, max_episode_steps)
         if num_envs == 1:
             base = maker()
         else:

@@ -115,6 +115,10 @@ class TrainConfig:
             Sec. 4.1) or ``"contact"`` (also no penalty on steps that move the object: the
             sentence read literally; object tasks, without hindsight relabelling); see
             :class:`~torchrl_has.transforms.ObjectContactReward`.
+        max_episode_steps: the episode's time limit in env steps (``None``: the task's, 50 on
+            Fetch). With the option step ``k`` not dividing it, an episode's last segment is
+            shorter than ``k``; 51 with ``k = 3`` gives every segment ``k`` steps, as SACR's
+            repeat of its last action does at the 50-step limit.
         seed: seeds torch, numpy, python and the envs.
         algorithm: ``"has"``, ``"sac"`` (flat SAC; SACR with ``action_repeat > 1``) or
             ``"hiro"`` (HIRO; HRAC with ``hiro.adjacency``), ``"moc"`` (MOC) or
@@ -152,6 +156,7 @@ class TrainConfig:
 
     task: str = "FetchReach"
     reward: str = "goal"
+    max_episode_steps: int | None = None
     seed: int = 0
     algorithm: str = "has"
     action_repeat: int = 1
@@ -186,6 +191,8 @@ class TrainConfig:
 
         _canonical_task(self.task)
         check_reward(self.reward, self.task)
+        if self.max_episode_steps is not None:
+            check_positive_int("max_episode_steps", self.max_episode_steps)
         check_choice("algorithm", self.algorithm, ALGORITHMS)
         # numpy seeds are 32-bit, and the evaluation env takes seed + 10000
         check_range("seed", self.seed, 0, 2**32 - 1 - EVAL_SEED_OFFSET)
@@ -292,24 +299,27 @@ def set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
 
 
-def episode_limit(env, action_repeat: int = 1) -> int:
-    """The env's time limit in agent steps (Fetch: 50 env steps; the toy: its ``max_steps``)."""
-    steps = int(getattr(env.base_env, "max_steps", None) or FETCH_EPISODE_STEPS)
+def episode_limit(env, action_repeat: int = 1, max_episode_steps: int | None = None) -> int:
+    """The env's time limit in agent steps: ``max_episode_steps`` (the one the env was made
+    with) when given, else the toy's ``max_steps`` or Fetch's 50 env steps."""
+    steps = int(max_episode_steps or getattr(env.base_env, "max_steps", None) or FETCH_EPISODE_STEPS)
     return math.ceil(steps / action_repeat)
 
 
-def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int, reward: str = "goal"):
+def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int, reward: str = "goal",
+                 max_episode_steps: int | None = None):
     """The task's env with the HAS scheduler transform appended."""
-    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward)
+    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward, max_episode_steps=max_episode_steps)
     # anchored skills: the env carries each option's origin state too
     origin = _keys.STATE if agent.discriminator_input == "displacement" else None
     env.append_transform(OptionScheduler(agent.option_dim, agent.k, discrete=agent.discrete, origin_key=origin))
     return env
 
 
-def make_hiro_env(task: str, hiro: HIROConfig, *, seed: int, num_envs: int, reward: str = "goal"):
+def make_hiro_env(task: str, hiro: HIROConfig, *, seed: int, num_envs: int, reward: str = "goal",
+                  max_episode_steps: int | None = None):
     """The task's env with HIRO's goal-transition transform appended."""
-    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward)
+    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward, max_episode_steps=max_episode_steps)
     env.append_transform(SubgoalTransition(subgoal_indices(task, hiro.subgoal_space), hiro.c, hiro.subgoal_scale))
     return env
 
@@ -318,20 +328,25 @@ def make_train_env(cfg: TrainConfig, *, seed: int, num_envs: int):
     """HAS: the scheduler transform; HIRO: the goal transition; SACR: TorchRL's
     FrameSkipTransform (rewards summed)."""
     if cfg.algorithm == "has":
-        return make_has_env(cfg.task, cfg.agent, seed=seed, num_envs=num_envs, reward=cfg.reward)
+        return make_has_env(cfg.task, cfg.agent, seed=seed, num_envs=num_envs, reward=cfg.reward,
+                            max_episode_steps=cfg.max_episode_steps)
     if cfg.algorithm == "hiro":
-        return make_hiro_env(cfg.task, cfg.hiro, seed=seed, num_envs=num_envs, reward=cfg.reward)
+        return make_hiro_env(cfg.task, cfg.hiro, seed=seed, num_envs=num_envs, reward=cfg.reward,
+                             max_episode_steps=cfg.max_episode_steps)
     if cfg.algorithm == "moc":
         # option-critic: a decision (termination, then maybe a new option) at every step
-        env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward)
+        env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
+                       max_episode_steps=cfg.max_episode_steps)
         env.append_transform(OptionScheduler(cfg.moc.num_options, k=1, discrete=True))
         return env
     if cfg.algorithm == "adinfo":
         # the gating picks an option every option_interval steps and keeps it between
-        env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward)
+        env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
+                       max_episode_steps=cfg.max_episode_steps)
         env.append_transform(OptionScheduler(cfg.adinfo.num_options, cfg.adinfo.option_interval, discrete=True))
         return env
-    env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward)
+    env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
+                   max_episode_steps=cfg.max_episode_steps)
     if cfg.action_repeat > 1:
         env.append_transform(FrameSkipTransform(cfg.action_repeat))
     return env
@@ -494,7 +509,7 @@ class Trainer:
         seed_everything(cfg.seed)
         self.env = make_train_env(cfg, seed=cfg.seed, num_envs=cfg.num_envs)
         self.eval_env = make_train_env(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval_envs)
-        self.max_eval_steps = episode_limit(self.env, cfg.action_repeat)
+        self.max_eval_steps = episode_limit(self.env, cfg.action_repeat, cfg.max_episode_steps)
         self.object_task = has_object(cfg.task)
         self.agent = make_agent(self.env, cfg)
         # one env per worker for the multi-process kinds (self.env then only gives the specs)
