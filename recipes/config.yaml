@@ -13,6 +13,8 @@ defaults:
 seed: 0
 algorithm: has              # has | sac | hiro | moc | adinfo (set by the variant)
 action_repeat: 1            # SACR's k (set by the variant)
+action_repeat_past_end: true  # true: TorchRL's FrameSkipTransform repeats across the episode's end (51 env
+                            # steps on Fetch with k=3); false: stop at the time limit (EpisodeFrameSkip)
 resume: null                # a run directory: continue that run from its checkpoint
 
 env:

@@ -50,7 +50,8 @@ from torchrl_has.moc import MOCAgent, MOCConfig
 from torchrl_has.adinfo import AdInfoAgent, AdInfoConfig
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
-from torchrl_has.transforms import OBJECT_MOVE_THRESHOLD, OptionScheduler, SubgoalTransition
+from torchrl_has.transforms import OBJECT_MOVE_THRESHOLD, EpisodeFrameSkip, OptionScheduler, SubgoalTransition
+from torchrl_has.transforms.frame_skip import REPEATS
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +125,12 @@ class TrainConfig:
             ``"hiro"`` (HIRO; HRAC with ``hiro.adjacency``), ``"moc"`` (MOC) or
             ``"adinfo"`` (adInfoHRL).
         action_repeat: each flat-SAC action is repeated this many env steps (SACR).
+        action_repeat_past_end: ``True``: TorchRL's ``FrameSkipTransform``, which repeats
+            an action across the episode's end (Fetch's 50-step episode runs 51 env steps
+            with ``action_repeat=3``, and success is read at the 51st). ``False``:
+            :class:`~torchrl_has.transforms.EpisodeFrameSkip`, which stops at the end, so
+            the last action is repeated only as far as the time limit (as HAS's last
+            segment), and the env steps counted are the ones taken.
         total_frames: env steps of training (the same budget for every algorithm).
         frames_per_batch: env steps per collector batch (all envs together).
         num_envs: envs stepped together by the collector (per worker).
@@ -160,6 +167,7 @@ class TrainConfig:
     seed: int = 0
     algorithm: str = "has"
     action_repeat: int = 1
+    action_repeat_past_end: bool = True
     total_frames: int = 6_000
     frames_per_batch: int = 50
     num_envs: int = 1
@@ -348,7 +356,8 @@ def make_train_env(cfg: TrainConfig, *, seed: int, num_envs: int):
     env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
                    max_episode_steps=cfg.max_episode_steps)
     if cfg.action_repeat > 1:
-        env.append_transform(FrameSkipTransform(cfg.action_repeat))
+        skip = FrameSkipTransform if cfg.action_repeat_past_end else EpisodeFrameSkip
+        env.append_transform(skip(cfg.action_repeat))
     return env
 
 
@@ -557,7 +566,7 @@ class Trainer:
                 metrics = self._process(batch)
                 t2 = time.perf_counter()
                 try:
-                    metrics.update(self._updates(batch.numel() * cfg.action_repeat, batch))
+                    metrics.update(self._updates(self._env_steps(batch), batch))
                 except NonFiniteError as err:
                     kept = self.checkpoint_path if self.checkpoint_path and self.checkpoint_path.exists() else None
                     raise RuntimeError(
@@ -635,8 +644,15 @@ class Trainer:
             "mean_success_rate": sum(success) / len(success),
         }
 
+    def _env_steps(self, batch: TensorDictBase) -> int:
+        """Env steps a batch took: action_repeat per agent step, or as many as
+        :class:`EpisodeFrameSkip` counted (fewer at an episode's end)."""
+        if ("next", REPEATS) in batch.keys(True):
+            return int(batch.get(("next", REPEATS)).sum())
+        return batch.numel() * self.cfg.action_repeat
+
     def _process(self, batch: TensorDictBase) -> dict[str, float]:
-        self.frames += batch.numel() * self.cfg.action_repeat
+        self.frames += self._env_steps(batch)
         self.agent.set_training_step(self.frames)
         self.agent.observe(batch)
         for name, transitions in self.agent.transitions(batch).items():
