@@ -54,6 +54,7 @@ KEYS = {
     "scheduler.beta_scale": "agent.beta_scale",
     "scheduler.xi": "agent.xi",
     "scheduler.max_option_length": "agent.max_option_length",
+    "scheduler.cut_segments": "agent.cut_segments",
     "eval.switch": "agent.eval_switch",
     "discriminator.input": "agent.discriminator_input",
     "discriminator.learn_std": "agent.discriminator_learn_std",

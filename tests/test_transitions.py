@@ -212,3 +212,54 @@ def test_bad_input_names_the_fix(rollout):
         TransitionBuilder(K)(rollout.exclude("is_decision"))
     with pytest.raises(ValueError, match="k"):
         TransitionBuilder(0)
+
+
+def test_dropping_cut_segments_leaves_out_only_the_time_limit_s_short_ones():
+    config = HASConfig(option_dim=2, k=K, hidden=(16,))
+    # 31 steps: an episode that runs to the limit ends in a 1-step segment
+    env = make_has_env("PointMass", config, seed=1, num_envs=3, max_episode_steps=31)
+    torch.manual_seed(1)
+    rollout = env.rollout(70, make_agent(env, config).policy, break_when_any_done=False)
+    b, t = torch.meshgrid(torch.arange(3), torch.arange(70), indexing="ij")
+    rollout["row"] = torch.stack([b, t], -1)
+    kept = TransitionBuilder(K)(rollout)[1]
+    dropped = TransitionBuilder(K, cut_segments="drop")(rollout)[1]
+    nxt = kept["next"]
+    cut = (nxt["done"] & ~nxt["terminated"]).squeeze(-1) & (kept["segment_length"].squeeze(-1) < K)
+    assert cut.any()  # the rollout has episodes that the limit ends mid-segment
+    assert torch.equal(_sorted(dropped)["row"], _sorted(kept[~cut])["row"])
+
+
+def _stream(terminated_at: int | None, length: int = 5):
+    """One env, k = 3: an episode of ``length`` steps that the time limit (or a termination at
+    ``terminated_at``) ends; decisions at steps 0 and 3."""
+    from tensordict import TensorDict
+
+    t = torch.arange(length)
+    done = t == length - 1
+    terminated = torch.zeros(length, dtype=torch.bool) if terminated_at is None else t == terminated_at
+    done = done | terminated
+    col = lambda x: x.reshape(1, length, 1)  # noqa: E731
+    return TensorDict({
+        "is_decision": col(t % K == 0), "option": torch.zeros(1, length, 2), "switch": col(t % K == 0),
+        "row": torch.stack([torch.zeros(length, dtype=torch.long), t], -1).unsqueeze(0),
+        "next": {"is_decision": col((t + 1) % K == 0), "done": col(done), "terminated": col(terminated),
+                 "truncated": col(done & ~terminated), "segment_reward": col(-(t % K + 1.0))},
+    }, [1, length])
+
+
+@pytest.mark.parametrize("mode, lengths", [("keep", [3, 2]), ("drop", [3])])
+def test_the_time_limit_s_short_segment_is_kept_or_dropped(mode, lengths):
+    _, high = TransitionBuilder(K, cut_segments=mode)(_stream(None))
+    assert high["segment_length"].flatten().tolist() == lengths
+
+
+def test_a_segment_a_termination_ends_is_kept_when_dropping():
+    _, high = TransitionBuilder(K, cut_segments="drop")(_stream(terminated_at=4))
+    assert high["segment_length"].flatten().tolist() == [3, 2]
+    assert high["next", "reward"].flatten().tolist() == [-3.0, -2.0]
+
+
+def test_bad_cut_segments():
+    with pytest.raises(ValueError, match="cut_segments must be one of"):
+        TransitionBuilder(K, cut_segments="truncate")

@@ -38,6 +38,7 @@ from torchrl_has.modules import (
     make_option_policy,
 )
 from torchrl_has.data import TransitionBuilder
+from torchrl_has.data.transitions import CUT_SEGMENTS
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.modules.discriminator import INPUT_FORMS
 from torchrl_has.modules.termination import EVAL_SWITCHES, MODES, GapScale
@@ -89,6 +90,11 @@ class HASConfig:
             decisions; an integer L >= k: the adaptive switch is forced at a decision where
             o- has run L steps or more (and the Eq. 6 target takes beta = 1 there), so no
             option runs much past the lengths its skill was trained on.
+        cut_segments: ``"keep"`` (the paper, read literally): the last segment of an
+            episode whose time limit is not a multiple of k (Fetch's 50 at k = 3: 2 steps)
+            is a high-level transition, bootstrapped at the limit; ``"drop"``: it is not
+            stored (:class:`~torchrl_has.data.TransitionBuilder`; measured in
+            ``docs/RESULTS.md``, sixteenth session).
         discriminator_input: ``"state"``, ``"state_action"``, ``"state_difference"`` or
             ``"displacement"`` (s' - s at the option's start: anchored skills, whose kept
             option holds the place it leads to; the intra-option policy and its critic
@@ -139,6 +145,7 @@ class HASConfig:
     eval_switch: str = "sample"
     xi: float = 0.01
     max_option_length: int | None = None
+    cut_segments: str = "keep"
     discriminator_input: str = "displacement"
     discriminator_learn_std: bool = True
     discriminator_homogeneous: bool = False
@@ -194,6 +201,7 @@ class HASConfig:
                               "HAS-CO's Q(s, .) is not", related=("discrete",))
         if self.max_option_length is not None:
             check_positive_int("max_option_length", self.max_option_length, minimum=self.k)
+        check_choice("cut_segments", self.cut_segments, CUT_SEGMENTS)
         if self.low_level_alpha is not None:
             check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
         if self.alpha_min_high is not None:
@@ -403,7 +411,8 @@ class HASAgent(OptimizersMixin, nn.Module):
         # SACLoss registers its target-entropy buffer on first use; make it exist now so a
         # fresh agent loads a trained agent's state_dict.
         _ = self.high_loss.target_entropy, self.low_loss.target_entropy
-        self.builder = TransitionBuilder(config.k, segment_goals=segment_goals)
+        self.builder = TransitionBuilder(config.k, segment_goals=segment_goals,
+                                         cut_segments=config.cut_segments)
         self.policy = TensorDictSequential(
             *self._norms(), *self._displacement_modules("previous"), DecisionGate(self.option_policy),
             self.termination, *self._displacement_modules("active"), self.intra_policy,
@@ -437,7 +446,8 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.intra_policy = FixedSkill(n, low_spec)
         self.low_loss = self.discriminator = self.intrinsic_reward = self.discriminator_loss = None
         _ = self.high_loss.target_entropy
-        self.builder = TransitionBuilder(config.k, segment_goals=self._segment_goals)
+        self.builder = TransitionBuilder(config.k, segment_goals=self._segment_goals,
+                                         cut_segments=config.cut_segments)
         self.policy = TensorDictSequential(
             *self._norms(), *self._displacement_modules("previous"), DecisionGate(self.option_policy),
             self.termination, *self._displacement_modules("active"), self.intra_policy,

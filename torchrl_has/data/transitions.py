@@ -35,6 +35,8 @@ from torchrl_has.modules._nets import check_positive_int
 # parameters, and the standardised observation (recomputed with current statistics at
 # every update, so storing it would only cost memory).
 DEFAULT_EXCLUDE = ("loc", "scale", "logits", _keys.OBSERVATION_NORM)
+# what becomes of a segment the time limit cuts short of k steps
+CUT_SEGMENTS = ("keep", "drop")
 
 
 class TransitionBuilder:
@@ -47,6 +49,13 @@ class TransitionBuilder:
             ``("next", "achieved_goal")`` of each segment step, padded past
             ``segment_length`` with the last) to the high-level transitions, for
             :class:`~torchrl_has.data.GoalRelabelBuffer`.
+        cut_segments: ``"keep"`` (the spec's reading): a segment that the time limit cuts
+            short of k steps (an episode of 50 steps at k = 3 ends in a 2-step one) is a
+            high-level transition like any other, bootstrapped at the limit. ``"drop"``: it
+            is left out of the high-level transitions (its steps stay in the low level's).
+            A segment that a termination ends early is always kept: that end is the
+            task's outcome. Why drop is the default: ``docs/DESIGN.md``, "Segments cut by
+            the time limit".
 
     Batches must be consecutive per env and worker: shape ``[T]`` or ``[B, T]`` with time
     last. Rows that carry ``"worker"`` (a constant per env, see
@@ -65,11 +74,15 @@ class TransitionBuilder:
     """
 
     def __init__(
-        self, k: int, exclude_keys: Sequence[str] = DEFAULT_EXCLUDE, *, segment_goals: bool = False
+        self, k: int, exclude_keys: Sequence[str] = DEFAULT_EXCLUDE, *, segment_goals: bool = False,
+        cut_segments: str = "keep",
     ) -> None:
         self.k = check_positive_int("k", k)
         self.exclude_keys = tuple(exclude_keys)
         self.segment_goals = bool(segment_goals)
+        if cut_segments not in CUT_SEGMENTS:
+            raise ValueError(f"cut_segments must be one of {CUT_SEGMENTS}, got {cut_segments!r}")
+        self.cut_segments = cut_segments
         # worker -> (the last steps of its rows [B, <= k], whether they are usable)
         self._tails: dict[int, tuple[TensorDictBase, torch.Tensor]] = {}
 
@@ -169,6 +182,10 @@ class TransitionBuilder:
             n_env, length
         )
         ends = ends & (idx >= start) & (last_decision >= 0) & valid
+        if self.cut_segments == "drop":
+            # truncated before the segment's k-th step: ended by the limit, not a decision
+            cut = (nxt.get(_keys.DONE) & ~nxt.get(_keys.TERMINATED)).reshape(n_env, length)
+            ends = ends & ~(cut & ~nxt.get(_keys.IS_DECISION).reshape(n_env, length))
         env_idx, end_idx = ends.nonzero(as_tuple=True)
         start_idx = last_decision[env_idx, end_idx]
         high = stream[env_idx, start_idx].exclude("next")
