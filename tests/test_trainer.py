@@ -351,10 +351,12 @@ def test_a_checkpoint_config_without_the_newer_settings_rebuilds_the_agent_it_wa
     from torchrl_has.train import config_from_dict
 
     saved = dataclasses.asdict(TrainConfig())
-    for name in ("beta_scale", "eval_switch", "low_level_input", "low_level_alpha", "low_level_action_scale"):
+    for name in ("beta_scale", "eval_switch", "low_level_input", "low_level_alpha", "low_level_action_scale",
+                 "cut_segments"):
         saved["agent"].pop(name)
     agent = config_from_dict(saved).agent
     assert (agent.beta_scale, agent.low_level_input, agent.low_level_action_scale) == ("none", "observation", 1.0)
+    assert agent.cut_segments == "keep"
     # a config that has them keeps its own
     assert config_from_dict(dataclasses.asdict(TrainConfig())).agent == TrainConfig().agent
 

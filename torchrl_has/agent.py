@@ -63,7 +63,8 @@ class HASConfig:
     except where its literal reading did not learn FetchReach, and measured choices where it
     is silent (``docs/RESULTS.md``: goal-free skills, anchored 3-D
     skills, the halved skill action box, the scale-free switch, the incentive's +1 sign at
-    eta = 1 for 0.8 of training and in the Eq. 6 target). ``recipes/variant/has_paper.yaml``
+    eta = 1 for 0.8 of training and in the Eq. 6 target, the time limit's cut segment
+    dropped). ``recipes/variant/has_paper.yaml``
     lists the paper's literal reading of each.
 
     Attributes:
@@ -90,11 +91,11 @@ class HASConfig:
             decisions; an integer L >= k: the adaptive switch is forced at a decision where
             o- has run L steps or more (and the Eq. 6 target takes beta = 1 there), so no
             option runs much past the lengths its skill was trained on.
-        cut_segments: ``"keep"`` (the paper, read literally): the last segment of an
-            episode whose time limit is not a multiple of k (Fetch's 50 at k = 3: 2 steps)
-            is a high-level transition, bootstrapped at the limit; ``"drop"``: it is not
-            stored (:class:`~torchrl_has.data.TransitionBuilder`; measured in
-            ``docs/RESULTS.md``, sixteenth session).
+        cut_segments: ``"drop"``: the last segment of an episode whose time limit is not
+            a multiple of k (Fetch's 50 at k = 3: 2 steps) is not stored as a high-level
+            transition; ``"keep"`` (the paper, read literally): it is one, bootstrapped at
+            the limit (:class:`~torchrl_has.data.TransitionBuilder`; keeping it slowed
+            FetchReach, ``docs/RESULTS.md``, sixteenth session).
         discriminator_input: ``"state"``, ``"state_action"``, ``"state_difference"`` or
             ``"displacement"`` (s' - s at the option's start: anchored skills, whose kept
             option holds the place it leads to; the intra-option policy and its critic
@@ -145,7 +146,7 @@ class HASConfig:
     eval_switch: str = "sample"
     xi: float = 0.01
     max_option_length: int | None = None
-    cut_segments: str = "keep"
+    cut_segments: str = "drop"
     discriminator_input: str = "displacement"
     discriminator_learn_std: bool = True
     discriminator_homogeneous: bool = False

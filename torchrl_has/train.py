@@ -838,6 +838,7 @@ _LEGACY_AGENT_FIELDS = {
     "low_level_alpha": None,
     "low_level_action_scale": 1.0,
     "discriminator_homogeneous": False,
+    "cut_segments": "keep",
 }
 
 

@@ -12,6 +12,7 @@ scheduler:
   incentive_in_target: false
   beta_scale: none
   beta_temperature: 1.0
+  cut_segments: keep
 low_level:
   input: observation
   action_scale: 1.0
