@@ -238,6 +238,7 @@ def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path)
         (["logger.backends=csv"], "logger.backends must be a list of strings"),
         (["env.max_episode_steps=0"], "env.max_episode_steps must be"),
         (["scheduler.cut_segments=truncate"], "scheduler.cut_segments must be one of"),
+        (["variant=has_her", "scheduler.cut_segments=drop"], "scheduler.cut_segments must be 'keep' with her"),
     ],
 )
 def test_a_bad_config_fails_before_any_work(overrides, message):

@@ -277,6 +277,11 @@ class TrainConfig:
                 "her.enabled", True, "false with action_repeat > 1: FrameSkipTransform keeps "
                 "only the last of the repeated steps, so a relabelled reward could not be "
                 "recomputed exactly", related=("action_repeat",))
+        if self.her.enabled and self.algorithm == "has" and self.agent.cut_segments == "drop":
+            raise ConfigError(
+                "agent.cut_segments", "drop", "'keep' with her.enabled: the relabelling buffer "
+                "finds an episode's end by the done flag of its last high-level transition, "
+                "which dropping the cut segment removes", related=("her.enabled",))
         if self.her.low_level and not (self.her.enabled and self.algorithm == "has"):
             raise ConfigError("her.low_level", True, "false unless her.enabled and "
                               "algorithm='has' (it relabels HAS's low level)",

@@ -4,3 +4,5 @@
 variant_name: has_her
 her:
   enabled: true
+scheduler:
+  cut_segments: keep        # the relabelling buffer needs each episode's last transition (its done flag)
