@@ -95,8 +95,10 @@ def test_sacr_on_fetch_runs_the_time_limit_or_one_step_past_it(past_end, frames,
     assert td["next", "truncated"].flatten().nonzero().flatten().tolist() == [16]
     gym_env = env.base_env._env
     assert gym_env._elapsed_steps == count
-    taken = td["next", "repeats"].sum().item() if ("next", "repeats") in td.keys(True) else 17 * 3
-    assert taken == frames
+    # TorchRL's transform writes no count; EpisodeFrameSkip's counts the env steps taken
+    assert (("next", "repeats") in td.keys(True)) == (not past_end)
+    if not past_end:
+        assert td["next", "repeats"].sum().item() == frames
     env.close()
 
 

@@ -568,10 +568,11 @@ class Trainer:
                 t0 = time.perf_counter()
                 batch = as_rows(next(collector_iter))
                 t1 = time.perf_counter()
-                metrics = self._process(batch)
+                steps = self._env_steps(batch)
+                metrics = self._process(batch, steps)
                 t2 = time.perf_counter()
                 try:
-                    metrics.update(self._updates(self._env_steps(batch), batch))
+                    metrics.update(self._updates(steps, batch))
                 except NonFiniteError as err:
                     kept = self.checkpoint_path if self.checkpoint_path and self.checkpoint_path.exists() else None
                     raise RuntimeError(
@@ -656,8 +657,8 @@ class Trainer:
             return int(batch.get(("next", REPEATS)).sum())
         return batch.numel() * self.cfg.action_repeat
 
-    def _process(self, batch: TensorDictBase) -> dict[str, float]:
-        self.frames += self._env_steps(batch)
+    def _process(self, batch: TensorDictBase, steps: int) -> dict[str, float]:
+        self.frames += steps
         self.agent.set_training_step(self.frames)
         self.agent.observe(batch)
         for name, transitions in self.agent.transitions(batch).items():

@@ -30,6 +30,7 @@ from tensordict import TensorDictBase
 
 from torchrl_has import _keys
 from torchrl_has.modules._nets import check_positive_int
+from torchrl_has.settings import check_choice
 
 # What the acting policy leaves in the tensordict that is not data: distribution
 # parameters, and the standardised observation (recomputed with current statistics at
@@ -80,8 +81,7 @@ class TransitionBuilder:
         self.k = check_positive_int("k", k)
         self.exclude_keys = tuple(exclude_keys)
         self.segment_goals = bool(segment_goals)
-        if cut_segments not in CUT_SEGMENTS:
-            raise ValueError(f"cut_segments must be one of {CUT_SEGMENTS}, got {cut_segments!r}")
+        check_choice("cut_segments", cut_segments, CUT_SEGMENTS)
         self.cut_segments = cut_segments
         # worker -> (the last steps of its rows [B, <= k], whether they are usable)
         self._tails: dict[int, tuple[TensorDictBase, torch.Tensor]] = {}

@@ -44,9 +44,8 @@ class EpisodeFrameSkip(FrameSkipTransform):
             running = ~done
             reward = reward + step.get(reward_key) * running.to(reward.dtype)
             repeats = repeats + running.to(repeats.dtype)
-            keep = done.reshape(step.batch_size) if step.batch_size else done.reshape(())
-            next_tensordict = next_tensordict.where(keep, step) if step.batch_size else (
-                next_tensordict if bool(keep) else step)
+            # an unbatched env gets here only while running; a batch keeps its done envs' rows
+            next_tensordict = next_tensordict.where(done.reshape(step.batch_size), step) if step.batch_size else step
             done = done | next_tensordict.get(done_key)
         next_tensordict.set(reward_key, reward)
         next_tensordict.set(REPEATS, repeats)
