@@ -24,13 +24,15 @@ RELABELLED = {
 }
 
 
-def _toy_batches(num_envs: int = 3, batches: int = 10, frames_per_batch: int = 30, seed: int = 0):
+def _toy_batches(num_envs: int = 3, batches: int = 10, frames_per_batch: int = 30, seed: int = 0,
+                 max_episode_steps: int | None = None):
     """Collector batches of an untrained HAS agent on the toy with a random goal per episode.
 
     10 steps per env per batch: episodes (up to 30 steps) span batches.
     """
     torch.manual_seed(seed)
-    env = make_env("PointMass", num_envs=num_envs, seed=seed, random_goal=True)
+    env = make_env("PointMass", num_envs=num_envs, seed=seed, random_goal=True,
+                   max_episode_steps=max_episode_steps)
     env.append_transform(OptionScheduler(3, K))
     # motion skills: this env's scheduler carries no option origin for anchored ones
     agent = HASAgent(HASConfig(option_dim=3, k=K, hidden=(16,), discriminator_input="state_difference"),
@@ -52,8 +54,8 @@ def toy():
     return {"raw": raw, "steps": steps, "low": torch.cat(lows), "high": torch.cat(highs)}
 
 
-def _buffer(data, *, segment: bool, ratio: float = 1.0, capacity: int = 10_000):
-    rb = GoalRelabelBuffer(GoalReward("PointMass"), her_ratio=ratio, segment=segment,
+def _buffer(data, *, segment: bool, ratio: float = 1.0, capacity: int = 10_000, drop_cut: bool = False):
+    rb = GoalRelabelBuffer(GoalReward("PointMass"), her_ratio=ratio, segment=segment, drop_cut=drop_cut,
                            storage=LazyTensorStorage(capacity), batch_size=128)
     for chunk in data.split(37):  # arrives in pieces that cut episodes, as from a collector
         rb.extend(chunk)
@@ -219,6 +221,51 @@ def test_an_observation_without_the_goal_at_its_end_is_refused(toy):
     rb = _buffer(low, segment=False)
     with pytest.raises(ValueError, match="does not end with"):
         rb.sample()
+
+
+def test_dropped_cut_segments_end_their_episodes_and_are_not_stored():
+    # a 31-step limit at k = 3: an episode that runs to it ends in a 1-step cut segment
+    raw = _toy_batches(batches=12, max_episode_steps=31)
+    builder = TransitionBuilder(K, segment_goals=True, cut_segments="mark")
+    marked = torch.cat([builder(b)[1] for b in raw])
+    cut = marked.get(("next", _keys.SEGMENT_CUT)).reshape(-1)
+    assert cut.any()
+    rb = _buffer(marked, segment=True, drop_cut=True)
+    stored = rb.storage[: len(rb)]
+    assert _keys.SEGMENT_CUT not in stored.get("next").keys()
+    short = stored.get(_keys.SEGMENT_LENGTH).reshape(-1) < K
+    assert stored.get(("next", _keys.TERMINATED)).reshape(-1)[short].all()  # only a termination's
+    # every row but the cut ones is stored or still held for its episode's end
+    assert len(rb) + rb.pending == int((~cut).sum())
+    assert int(marked[cut].get(_keys.SEGMENT_LENGTH).max()) < K
+    traj = stored.get(_keys.TRAJ_IDS)
+    end = stored.get(("next", "episode_end")).reshape(-1)
+    # each episode's last stored row, and only it, is marked as its end
+    last = torch.cat([traj[1:] != traj[:-1], torch.tensor([True])])
+    assert torch.equal(end, last)
+    ended_by_cut = torch.isin(traj, marked[cut].get(_keys.TRAJ_IDS))
+    assert not stored.get(("next", _keys.DONE)).reshape(-1)[ended_by_cut & end].any()  # bootstrapped
+    steps = torch.cat([b.reshape(-1) for b in raw])
+    batch, info = rb.sample(return_info=True)
+    for row in batch[info["relabelled"]]:
+        episode = _episode(steps, row.get(_keys.TRAJ_IDS))
+        assert _source_step(episode, row.get(_keys.DESIRED_GOAL)) >= int(row.get(_keys.STEP_COUNT))
+    _check_untouched(rb, batch, info)
+
+
+def test_marked_rows_and_drop_cut_go_together(toy):
+    marked = torch.cat([TransitionBuilder(K, segment_goals=True, cut_segments="mark")(b)[1]
+                        for b in toy["raw"]])
+    with pytest.raises(ValueError, match="need GoalRelabelBuffer\\(drop_cut=True\\)"):
+        _buffer(marked, segment=True)
+    with pytest.raises(ValueError, match="drop_cut=True needs rows"):
+        _buffer(toy["high"], segment=True, drop_cut=True)
+
+
+def test_no_rows_held_counts_zero(toy):
+    rb = _buffer(toy["low"][:0], segment=False)
+    rb.extend(toy["low"][:0])
+    assert rb.pending == 0
 
 
 def test_segment_goals_are_the_achieved_goals_after_each_segment_step(toy):

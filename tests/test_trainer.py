@@ -238,7 +238,6 @@ def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path)
         (["logger.backends=csv"], "logger.backends must be a list of strings"),
         (["env.max_episode_steps=0"], "env.max_episode_steps must be"),
         (["scheduler.cut_segments=truncate"], "scheduler.cut_segments must be one of"),
-        (["variant=has_her", "scheduler.cut_segments=drop"], "scheduler.cut_segments must be 'keep' with her"),
     ],
 )
 def test_a_bad_config_fails_before_any_work(overrides, message):
@@ -346,6 +345,24 @@ def test_a_fetch_her_run_drops_the_held_rows_of_the_restarted_episodes(tmp_path)
     # the first episode (steps 0-49) and the first after the resume (75-124) are stored
     # whole; 125-149 wait for their episode's end
     assert (len(rb), rb.pending) == (100, 25)
+
+
+def test_a_fetch_her_run_that_drops_cut_segments_trains_its_high_level_on_whole_episodes(tmp_path):
+    # 50-step episodes at k = 3 end in a 2-step segment: marked, it ends its episode in the
+    # relabelling buffer and is not stored
+    cfg = recipe_config(*FETCH_TINY, "variant=has_her", "scheduler.cut_segments=drop")
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        trainer.run()
+        rb = trainer.buffers["high"]
+        stored = rb.storage[: len(rb)]
+    finally:
+        trainer.close()
+    assert rb.drop_cut and trainer.n_updates["high"] > 0
+    # three episodes of 50 steps: 16 whole segments each, none held back
+    assert (len(rb), rb.pending) == (48, 0)
+    assert (stored["segment_length"] == 3).all()
+    assert int(stored["next", "episode_end"].sum()) == 3 and not stored["next", "done"].any()
 
 
 def test_a_checkpoint_config_without_the_newer_settings_rebuilds_the_agent_it_was():

@@ -260,6 +260,19 @@ def test_a_segment_a_termination_ends_is_kept_when_dropping():
     assert high["next", "reward"].flatten().tolist() == [-3.0, -2.0]
 
 
+def test_marking_keeps_every_segment_and_flags_the_cut_ones():
+    stream = _stream(None)
+    _, kept = TransitionBuilder(K)(stream)
+    _, marked = TransitionBuilder(K, cut_segments="mark")(stream)
+    _, dropped = TransitionBuilder(K, cut_segments="drop")(stream)
+    assert torch.equal(marked["row"], kept["row"])
+    assert marked["next", "segment_cut"].flatten().tolist() == [False, True]
+    assert torch.equal(marked[~marked["next", "segment_cut"].flatten()]["row"], dropped["row"])
+    # a termination's short segment is the task's outcome: not cut
+    _, marked = TransitionBuilder(K, cut_segments="mark")(_stream(terminated_at=4))
+    assert marked["next", "segment_cut"].flatten().tolist() == [False, False]
+
+
 def test_bad_cut_segments():
     with pytest.raises(ValueError, match="cut_segments must be one of"):
         TransitionBuilder(K, cut_segments="truncate")

@@ -46,6 +46,7 @@ PREV_OPTION_DISPLACEMENT_NORM = "prev_option_displacement_norm"
 INTRINSIC_REWARD = "intrinsic_reward"  # Eq. 3
 OPTION_END = "option_end"  # low level: no bootstrap past this step (option over)
 SEGMENT_LENGTH = "segment_length"  # high level: env steps in the decision segment
+SEGMENT_CUT = "segment_cut"  # high level, cut_segments="mark": the time limit cut it short of k
 # high level, for hindsight relabelling: the achieved goals after each of the segment's
 # steps, [k, goal_dim], padded past segment_length with the last one
 SEGMENT_ACHIEVED_GOAL = "segment_achieved_goal"

@@ -265,7 +265,9 @@ class HASAgent(OptimizersMixin, nn.Module):
         state_dim: size of ``"state"`` (what the discriminator reads).
         action_spec: the env's action spec (a ``Bounded`` box).
         segment_goals: the high-level transitions carry their segment's achieved goals,
-            for hindsight relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`).
+            for hindsight relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`);
+            with ``cut_segments="drop"`` the cut segments then come marked
+            (``("next", "segment_cut")``), for that buffer's ``drop_cut=True``.
         fast_losses: compute the continuous SAC losses with
             :class:`~torchrl_has.objectives.fast.FastSACLoss` and update the targets
             with :class:`~torchrl_has.objectives.fast.ForeachSoftUpdate` (the same
@@ -412,8 +414,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         # SACLoss registers its target-entropy buffer on first use; make it exist now so a
         # fresh agent loads a trained agent's state_dict.
         _ = self.high_loss.target_entropy, self.low_loss.target_entropy
-        self.builder = TransitionBuilder(config.k, segment_goals=segment_goals,
-                                         cut_segments=config.cut_segments)
+        self.builder = self._builder(config)
         self.policy = TensorDictSequential(
             *self._norms(), *self._displacement_modules("previous"), DecisionGate(self.option_policy),
             self.termination, *self._displacement_modules("active"), self.intra_policy,
@@ -447,8 +448,7 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.intra_policy = FixedSkill(n, low_spec)
         self.low_loss = self.discriminator = self.intrinsic_reward = self.discriminator_loss = None
         _ = self.high_loss.target_entropy
-        self.builder = TransitionBuilder(config.k, segment_goals=self._segment_goals,
-                                         cut_segments=config.cut_segments)
+        self.builder = self._builder(config)
         self.policy = TensorDictSequential(
             *self._norms(), *self._displacement_modules("previous"), DecisionGate(self.option_policy),
             self.termination, *self._displacement_modules("active"), self.intra_policy,
@@ -458,6 +458,11 @@ class HASAgent(OptimizersMixin, nn.Module):
         self.optimizers = {"high": adam(self.high_loss.parameters(), config.lr)}
         self._low_forward = None
         self._high_forward = FastSACLoss(self.high_loss) if self._fast_losses else self.high_loss
+
+    def _builder(self, config: HASConfig) -> TransitionBuilder:
+        # relabelling finds an episode's end by its cut segment: marked, the buffer drops it
+        cut = "mark" if self._segment_goals and config.cut_segments == "drop" else config.cut_segments
+        return TransitionBuilder(config.k, segment_goals=self._segment_goals, cut_segments=cut)
 
     @property
     def fixed_skills(self) -> bool:

@@ -277,11 +277,6 @@ class TrainConfig:
                 "her.enabled", True, "false with action_repeat > 1: FrameSkipTransform keeps "
                 "only the last of the repeated steps, so a relabelled reward could not be "
                 "recomputed exactly", related=("action_repeat",))
-        if self.her.enabled and self.algorithm == "has" and self.agent.cut_segments == "drop":
-            raise ConfigError(
-                "agent.cut_segments", "drop", "'keep' with her.enabled: the relabelling buffer "
-                "finds an episode's end by the done flag of its last high-level transition, "
-                "which dropping the cut segment removes", related=("her.enabled",))
         if self.her.low_level and not (self.her.enabled and self.algorithm == "has"):
             raise ConfigError("her.low_level", True, "false unless her.enabled and "
                               "algorithm='has' (it relabels HAS's low level)",
@@ -412,9 +407,11 @@ def make_buffer(cfg: TrainConfig, name: str, read_keys=None) -> TensorDictReplay
     storage = LazyTensorStorage(capacity) if relabel or read_keys is None else KeySelectingStorage(
         capacity, read_keys=read_keys)
     if relabel:
+        # HAS's dropped cut segments reach the buffer marked (HASAgent's segment_goals)
+        drop_cut = name == "high" and cfg.algorithm == "has" and cfg.agent.cut_segments == "drop"
         return GoalRelabelBuffer(
             GoalReward(cfg.task), her_ratio=her.share, strategy=her.strategy,
-            segment=name == "high", storage=storage, batch_size=cfg.batch_size,
+            segment=name == "high", drop_cut=drop_cut, storage=storage, batch_size=cfg.batch_size,
         )
     return TensorDictReplayBuffer(storage=storage, batch_size=cfg.batch_size)
 
@@ -662,7 +659,7 @@ class Trainer:
         self.agent.set_training_step(self.frames)
         self.agent.observe(batch)
         for name, transitions in self.agent.transitions(batch).items():
-            if transitions.numel():
+            if transitions.batch_size.numel():  # TensorDict.numel() is 1 when empty
                 self.buffers[name].extend(transitions)
         metrics = batch_metrics(batch, object_task=self.object_task)
         if self.cfg.algorithm == "has":

@@ -5,4 +5,5 @@ variant_name: has_her
 her:
   enabled: true
 scheduler:
-  cut_segments: keep        # the relabelling buffer needs each episode's last transition (its done flag)
+  cut_segments: keep        # the make-train figures' setting; drop (the default) relabels too: the
+                            # cut segment ends its episode in the buffer and is not stored

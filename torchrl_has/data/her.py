@@ -20,6 +20,12 @@ needs on top, each small:
    Where reaching the goal ends the episode (the toy), the relabelled transition
    terminates at the first step that reaches the new goal, and R_t counts the steps up to
    it.
+4. **Dropped cut segments** (``drop_cut=True``, HAS's ``cut_segments="drop"``): the
+   segment that the time limit cuts short is the only high-level transition with the
+   episode's done flag. It arrives marked (``TransitionBuilder(cut_segments="mark")``),
+   ends its episode here, and is not stored; the transition before it is stored as the
+   episode's last (``("next", "episode_end")``, the episode bound read at sampling), and
+   keeps its bootstrap.
 
 Goals are achieved goals of *later* steps: with ``achieved_goal_key=("next",
 "achieved_goal")`` TorchRL's "future" strategy draws, for the row of step t, one of
@@ -35,6 +41,9 @@ from torchrl.data import HERReplayBuffer, TensorDictReplayBuffer
 
 from torchrl_has import _keys
 from torchrl_has.envs import GoalReward
+
+# drop_cut: the episode bound of the stored rows (the done flag went with the cut row)
+EPISODE_END = "episode_end"
 
 
 def her_ratio(ratio: float | None = None, relabels_per_transition: int | None = None) -> float:
@@ -75,6 +84,9 @@ class GoalRelabelBuffer(HERReplayBuffer):
         observation_keys: observations that end with the desired goal (rewritten with it).
         traj_key: the trajectory id that groups rows into episodes on ``extend``; rows
             without it are written as they come (they must then arrive episode by episode).
+        drop_cut: high-level rows carry ``("next", "segment_cut")``
+            (``TransitionBuilder(cut_segments="mark")``): a cut row ends its episode and is
+            not stored (item 4 above).
         **kwargs: ``storage``, ``batch_size``, ... of ``TensorDictReplayBuffer``.
 
     ``sample(return_info=True)`` also returns ``info["relabelled"]``, a bool mask of the
@@ -96,8 +108,12 @@ class GoalRelabelBuffer(HERReplayBuffer):
         segment: bool = False,
         observation_keys: tuple[str, ...] = (_keys.OBSERVATION,),
         traj_key=_keys.TRAJ_IDS,
+        drop_cut: bool = False,
         **kwargs,
     ) -> None:
+        self.drop_cut = bool(drop_cut)
+        if self.drop_cut:
+            kwargs.setdefault("end_key", ("next", EPISODE_END))
         super().__init__(
             reward_fn=self._reward,
             her_ratio=her_ratio,
@@ -118,10 +134,20 @@ class GoalRelabelBuffer(HERReplayBuffer):
         """Stores the rows of every episode that has ended; keeps the others until it does."""
         if data.ndim != 1:
             data = data.reshape(-1)
+        has_cut = ("next", _keys.SEGMENT_CUT) in data.keys(True)
+        if has_cut != self.drop_cut:
+            raise ValueError(
+                "rows with ('next', 'segment_cut') need GoalRelabelBuffer(drop_cut=True), and "
+                "drop_cut=True needs them: build the high-level transitions with "
+                "TransitionBuilder(cut_segments='mark')"
+                if has_cut else
+                "drop_cut=True needs rows with ('next', 'segment_cut'): build the high-level "
+                "transitions with TransitionBuilder(cut_segments='mark')"
+            )
         if self.traj_key not in data.keys(True):
             self._writes += 1
-            return super().extend(data, **kwargs)
-        if self._pending is not None and self._pending.numel():
+            return super().extend(self._without_cut(data), **kwargs)
+        if self.pending:
             data = torch.cat([self._pending, data.select(*self._pending.keys(True, True))])
         traj = data.get(self.traj_key).reshape(-1)
         done = data.get(("next", _keys.DONE)).reshape(-1)
@@ -133,7 +159,26 @@ class GoalRelabelBuffer(HERReplayBuffer):
         # stable: keeps each episode's rows in time order
         order = torch.sort(rows.get(self.traj_key).reshape(-1), stable=True).indices
         self._writes += 1
-        return super().extend(rows[order], **kwargs)
+        return super().extend(self._without_cut(rows[order]), **kwargs)
+
+    def _without_cut(self, rows: TensorDictBase) -> TensorDictBase:
+        """``drop_cut``: rows (whole episodes in time order) without the cut ones, the row
+        before each cut one marked as its episode's last."""
+        if not self.drop_cut:
+            return rows
+        done = rows.get(("next", _keys.DONE)).reshape(-1)
+        cut = rows.get(("next", _keys.SEGMENT_CUT)).reshape(-1)
+        end = done & ~cut
+        before = cut.nonzero().reshape(-1) - 1
+        before = before[before >= 0]
+        if self.traj_key in rows.keys(True):
+            traj = rows.get(self.traj_key).reshape(-1)
+            before = before[traj[before] == traj[before + 1]]
+        # a done row before the cut one is another episode's end: it stays one
+        end[before] = True
+        rows = rows[~cut].exclude(("next", _keys.SEGMENT_CUT))
+        rows.set(("next", EPISODE_END), end[~cut].reshape(rows.get(("next", _keys.DONE)).shape))
+        return rows
 
     def _storage_cache_key(self, storage) -> tuple:
         # HERReplayBuffer (TorchRL 0.15) keys its episode cache on the storage's last
@@ -146,7 +191,8 @@ class GoalRelabelBuffer(HERReplayBuffer):
     @property
     def pending(self) -> int:
         """Rows held back until their episode ends."""
-        return 0 if self._pending is None else self._pending.numel()
+        # TensorDict.numel() is 1 for an empty batch, hence the batch size's
+        return 0 if self._pending is None else self._pending.batch_size.numel()
 
     def discard_unfinished(self) -> int:
         """Drops the held rows (their episodes will not go on, e.g. after a resume that

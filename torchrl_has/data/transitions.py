@@ -37,7 +37,7 @@ from torchrl_has.settings import check_choice
 # every update, so storing it would only cost memory).
 DEFAULT_EXCLUDE = ("loc", "scale", "logits", _keys.OBSERVATION_NORM)
 # what becomes of a segment the time limit cuts short of k steps
-CUT_SEGMENTS = ("keep", "drop")
+CUT_SEGMENTS = ("keep", "drop", "mark")
 
 
 class TransitionBuilder:
@@ -56,7 +56,10 @@ class TransitionBuilder:
             is left out of the high-level transitions (its steps stay in the low level's).
             A segment that a termination ends early is always kept: that end is the
             task's outcome. Why drop is the default: ``docs/DESIGN.md``, "Segments cut by
-            the time limit".
+            the time limit". ``"mark"``: kept, and every high-level transition carries
+            ``("next", "segment_cut")`` (True on the cut ones), for a consumer that needs
+            them to see where an episode ended and drops them itself:
+            :class:`~torchrl_has.data.GoalRelabelBuffer` with ``drop_cut=True``.
 
     Batches must be consecutive per env and worker: shape ``[T]`` or ``[B, T]`` with time
     last. Rows that carry ``"worker"`` (a constant per env, see
@@ -182,10 +185,11 @@ class TransitionBuilder:
             n_env, length
         )
         ends = ends & (idx >= start) & (last_decision >= 0) & valid
+        # truncated before the segment's k-th step: ended by the limit, not a decision
+        cut = (nxt.get(_keys.DONE) & ~nxt.get(_keys.TERMINATED)).reshape(n_env, length)
+        cut = cut & ~nxt.get(_keys.IS_DECISION).reshape(n_env, length)
         if self.cut_segments == "drop":
-            # truncated before the segment's k-th step: ended by the limit, not a decision
-            cut = (nxt.get(_keys.DONE) & ~nxt.get(_keys.TERMINATED)).reshape(n_env, length)
-            ends = ends & ~(cut & ~nxt.get(_keys.IS_DECISION).reshape(n_env, length))
+            ends = ends & ~cut
         env_idx, end_idx = ends.nonzero(as_tuple=True)
         start_idx = last_decision[env_idx, end_idx]
         high = stream[env_idx, start_idx].exclude("next")
@@ -193,6 +197,8 @@ class TransitionBuilder:
         end_next.set(_keys.REWARD, end_next.get(_keys.SEGMENT_REWARD).clone())
         high.set("next", end_next)
         high.set(_keys.SEGMENT_LENGTH, (end_idx - start_idx + 1).unsqueeze(-1))
+        if self.cut_segments == "mark":
+            high.set(("next", _keys.SEGMENT_CUT), cut[env_idx, end_idx].unsqueeze(-1))
         if self.segment_goals:
             steps = (start_idx[:, None] + torch.arange(self.k)).clamp(max=end_idx[:, None])
             achieved = stream.get(("next", _keys.ACHIEVED_GOAL))
