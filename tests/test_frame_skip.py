@@ -116,3 +116,32 @@ def test_the_trainer_counts_the_env_steps_taken(past_end, counted):
     assert td["next", "done"].flatten().tolist() == [False, True, False, True]
     assert Trainer._env_steps(SimpleNamespace(cfg=cfg), td) == counted
     env.close()
+
+
+@pytest.mark.parametrize("cut, stored", [("keep", [0, 1, 2, 3]), ("drop", [0, 2])])
+def test_sacr_stores_or_drops_the_step_the_limit_cuts_short(cut, stored):
+    from torchrl_has.train import TrainConfig, make_agent, make_train_env
+
+    # 5-step episodes at k = 3: every second agent step takes 2 env steps, truncated
+    cfg = TrainConfig(task="PointMass", algorithm="sac", action_repeat=3, max_episode_steps=5,
+                      action_repeat_past_end=False, action_repeat_cut=cut)
+    env = make_train_env(cfg, seed=0, num_envs=1)
+    td = env.rollout(4, break_when_any_done=False)
+    td["row"] = torch.arange(4)
+    rows = make_agent(env, cfg).transitions(td)["sac"]
+    assert rows["row"].tolist() == stored
+    env.close()
+
+
+def test_dropping_a_cut_repeat_needs_the_repeat_stopped_at_the_limit():
+    from torchrl_has.flat import FlatSACAgent, SACConfig
+    from torchrl_has.train import TrainConfig
+
+    with pytest.raises(ValueError, match="action_repeat_cut must be 'keep' unless"):
+        TrainConfig(task="PointMass", algorithm="sac", action_repeat=3, action_repeat_cut="drop").validate()
+    with pytest.raises(ValueError, match="action_repeat_cut must be one of"):
+        TrainConfig(task="PointMass", algorithm="sac", action_repeat_cut="trim").validate()
+    agent = FlatSACAgent(SACConfig(hidden=(8,), action_repeat=3, cut_repeats="drop"), obs_dim=4,
+                         action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+    with pytest.raises(KeyError, match="EpisodeFrameSkip"):
+        agent.transitions(TensorDict({"next": {"terminated": torch.zeros(2, 1, dtype=torch.bool)}}, [2]))

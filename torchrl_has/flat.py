@@ -22,7 +22,11 @@ from torchrl_has import _keys
 from torchrl_has.agent import OptimizersMixin, adam, optimizer_step
 from torchrl_has.data.transitions import DEFAULT_EXCLUDE
 from torchrl_has.modules import ObservationNorm, make_critic
-from torchrl_has.modules._nets import NormalHead
+from torchrl_has.modules._nets import NormalHead, check_positive_int
+from torchrl_has.settings import check_choice
+from torchrl_has.transforms.frame_skip import REPEATS
+
+CUT_REPEATS = ("keep", "drop")
 
 
 @dataclass
@@ -34,8 +38,14 @@ class SACConfig:
     tau: float = 0.005
     lr: float = 3e-4
     alpha_init: float = 0.1
+    # SACR: an agent step that the time limit cuts short of action_repeat env steps
+    # (EpisodeFrameSkip's ("next", "repeats")) is stored ("keep") or left out ("drop")
+    action_repeat: int = 1
+    cut_repeats: str = "keep"
 
     def validate(self) -> None:
+        check_positive_int("action_repeat", self.action_repeat)
+        check_choice("cut_repeats", self.cut_repeats, CUT_REPEATS)
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if not 0.0 < self.tau <= 1.0:
@@ -96,7 +106,16 @@ class FlatSACAgent(OptimizersMixin, nn.Module):
         """Flat SAC has no schedule; kept for the loop's agent interface."""
 
     def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
-        return {"sac": batch.exclude(*DEFAULT_EXCLUDE).reshape(-1)}
+        rows = batch.exclude(*DEFAULT_EXCLUDE).reshape(-1)
+        if self.config.cut_repeats == "drop":
+            repeats = rows.get(("next", REPEATS), None)
+            if repeats is None:
+                raise KeyError("cut_repeats='drop' needs ('next', 'repeats'): repeat the "
+                               "action with EpisodeFrameSkip")
+            # short of the repeat and not ended by the task: cut by the time limit
+            cut = (repeats < self.config.action_repeat) & ~rows.get(("next", _keys.TERMINATED))
+            rows = rows[~cut.reshape(-1)]
+        return {"sac": rows}
 
     def learners(self) -> dict[str, str]:
         """Learner name -> the buffer it samples from."""

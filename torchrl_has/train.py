@@ -44,7 +44,7 @@ from torchrl_has.collectors import COLLECTOR_KINDS, as_rows, make_collector
 from torchrl_has.data import GoalRelabelBuffer, KeySelectingStorage, her_ratio, option_run_lengths, switch_rate
 from torchrl_has.envs import GoalReward, PointMassEnv, check_reward, has_object, make_env
 from torchrl_has.evaluation import evaluate
-from torchrl_has.flat import FlatSACAgent, SACConfig
+from torchrl_has.flat import CUT_REPEATS, FlatSACAgent, SACConfig
 from torchrl_has.hiro import HIROAgent, HIROConfig, subgoal_indices
 from torchrl_has.moc import MOCAgent, MOCConfig
 from torchrl_has.adinfo import AdInfoAgent, AdInfoConfig
@@ -131,6 +131,10 @@ class TrainConfig:
             :class:`~torchrl_has.transforms.EpisodeFrameSkip`, which stops at the end, so
             the last action is repeated only as far as the time limit (as HAS's last
             segment), and the env steps counted are the ones taken.
+        action_repeat_cut: with ``action_repeat_past_end=False``, the last agent step
+            that the time limit cuts short of ``action_repeat`` env steps is stored
+            (``"keep"``) or left out of the replay buffer (``"drop"``: SACR's counterpart
+            of HAS's ``cut_segments="drop"``).
         total_frames: env steps of training (the same budget for every algorithm).
         frames_per_batch: env steps per collector batch (all envs together).
         num_envs: envs stepped together by the collector (per worker).
@@ -168,6 +172,7 @@ class TrainConfig:
     algorithm: str = "has"
     action_repeat: int = 1
     action_repeat_past_end: bool = True
+    action_repeat_cut: str = "keep"
     total_frames: int = 6_000
     frames_per_batch: int = 50
     num_envs: int = 1
@@ -218,6 +223,11 @@ class TrainConfig:
                               "null unless collector_kind='ray'", related=("collector_kind",))
         check_positive_int("warmup_frames", self.warmup_frames, minimum=0)
         check_positive_int("checkpoint_interval", self.checkpoint_interval, minimum=0)
+        check_choice("action_repeat_cut", self.action_repeat_cut, CUT_REPEATS)
+        if self.action_repeat_cut == "drop" and (self.action_repeat == 1 or self.action_repeat_past_end):
+            raise ConfigError("action_repeat_cut", "drop", "'keep' unless action_repeat > 1 and "
+                              "action_repeat_past_end=false (only then does the time limit cut "
+                              "an agent step short)", related=("action_repeat", "action_repeat_past_end"))
         if self.action_repeat > 1 and self.algorithm != "sac":
             raise ConfigError("action_repeat", self.action_repeat,
                               "1 with algorithm='has' (SACR's repeat needs algorithm='sac'; HAS "
@@ -371,7 +381,8 @@ def make_agent(env, config: HASConfig | TrainConfig):
         if config.algorithm == "sac":
             a = config.agent
             sac = SACConfig(hidden=tuple(a.hidden), gamma=a.gamma_low, tau=a.tau, lr=a.lr,
-                            alpha_init=a.alpha_init)
+                            alpha_init=a.alpha_init, action_repeat=config.action_repeat,
+                            cut_repeats=config.action_repeat_cut)
             return FlatSACAgent(sac, obs_dim, action_spec)
         if config.algorithm == "hiro":
             return HIROAgent(config.hiro, obs_dim=obs_dim, state_dim=spec[_keys.STATE].shape[-1],
