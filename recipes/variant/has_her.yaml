@@ -4,6 +4,5 @@
 variant_name: has_her
 her:
   enabled: true
-scheduler:
-  cut_segments: keep        # the make-train figures' setting; drop (the default) relabels too: the
-                            # cut segment ends its episode in the buffer and is not stored
+# The time limit's cut segment is dropped, as in every variant (scheduler.cut_segments): it
+# ends its episode in the relabelling buffer and is not stored.
