@@ -137,9 +137,7 @@ class GoalRelabelBuffer(HERReplayBuffer):
         has_cut = ("next", _keys.SEGMENT_CUT) in data.keys(True)
         if has_cut != self.drop_cut:
             raise ValueError(
-                "rows with ('next', 'segment_cut') need GoalRelabelBuffer(drop_cut=True), and "
-                "drop_cut=True needs them: build the high-level transitions with "
-                "TransitionBuilder(cut_segments='mark')"
+                "rows with ('next', 'segment_cut') need GoalRelabelBuffer(drop_cut=True)"
                 if has_cut else
                 "drop_cut=True needs rows with ('next', 'segment_cut'): build the high-level "
                 "transitions with TransitionBuilder(cut_segments='mark')"

@@ -2,7 +2,7 @@
 # The seventeenth session's FetchReach 30k table (run from this folder): rows pool this
 # session's runs with the earlier sessions' summaries they pair with, seed by seed.
 E=../episode_length_session16; F=../family30k_session9; L=../reach_levers_session12
-python3 table.py \
+python3 ../episode_length_session16/table.py \
   "has (cut_segments=drop, the default)=$E/drop_has_s[012].json,drop_has_s[34].json" \
   "sac=$F/sac_s[012].json,sac_s[34].json" \
   "has_dynamic (drop)=$E/drop_has_dynamic_s[02].json,$E/drop_has_dynamic_b_s1.json" \
