@@ -1,0 +1,40 @@
+#!/bin/bash
+# The twentieth session's FetchReach 30k tables (run from this folder), paired seed by seed with
+# the earlier sessions' rows: the interruption incentive over the first 40% of training
+# (scheduler.ell=0.4, the spec's value) against 80% (the default), and a decision every 5 env
+# steps (scheduler.k=5) on five seeds (seeds 0-1 from the nineteenth session), every 2 steps
+# (scheduler.k=2, seed 4 added to the nineteenth session's 0-3), and flat SAC repeating each
+# action 2 or 5 steps (sacr action_repeat=2 / 5), against sac and the twelfth session's sacr at 3,
+# and k=2 with twice the high level's updates (optim.high_updates_per_frame=0.5).
+L=../reach_levers_session12; E=../episode_length_session16; F=../family30k_session9; D=../family_drop_session17; R=../reach_session19; U=../updates_session18
+T=../episode_length_session16/table.py
+echo "### scheduler.ell=0.4"
+python3 $T \
+  "has, scheduler.ell=0.4=ell04_s*.json" \
+  "has, ell=0.8 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
+  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json"
+echo; echo "### scheduler.k=5"
+python3 $T \
+  "has, scheduler.k=5=k5_s*.json,$R/k5_s[01].json" \
+  "has, k=3 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
+  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json"
+echo; echo "### scheduler.k=2"
+python3 $T \
+  "has, scheduler.k=2=$R/k2_s*.json,k2_s*.json" \
+  "has, k=3 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
+  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json"
+echo; echo "### scheduler.k=2 with twice the high level's updates"
+python3 $T \
+  "has, scheduler.k=2, high_updates_per_frame=0.5=k2hu05_s*.json" \
+  "has, scheduler.k=2=$R/k2_s*.json,k2_s*.json" \
+  "has, k=3, high_updates_per_frame=0.5 (session 18)=$U/hupf05_has_s*.json" \
+  "has, k=3 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
+  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json" \
+  "sacr, action_repeat=2=sacr_ar2_s*.json"
+echo; echo "### flat SAC, each action repeated 1, 2, 3 or 5 env steps"
+python3 $T \
+  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json" \
+  "sacr, action_repeat=2=sacr_ar2_s*.json" \
+  "sacr, action_repeat=3, 51 steps (session 12)=$L/sacr_sacr_s[012].json" \
+  "sacr, action_repeat=3, seed 0 rerun here=sacr_ar3_s0.json" \
+  "sacr, action_repeat=5=sacr_ar5_s*.json"
