@@ -29,7 +29,7 @@ ROWS = {
         3: [f"{E}/drop_has_s[012].json", f"{D}/drop_has_s[34].json"],
         5: [f"{R}/k5_s[01].json", "k5_s*.json"],
     },
-    "HAS, twice the high level's updates (optim.high_updates_per_frame=0.5)": {
+    "HAS, twice the high level's updates (0.5 per env step)": {
         2: ["k2hu05_s*.json"],
         3: ["../updates_session18/hupf05_has_s*.json"],
     },
@@ -41,7 +41,7 @@ def first_hit(j):
     return hit / 1000 if hit else 30.0  # never: drawn at the budget's end
 
 
-fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+fig, axes = plt.subplots(1, 2, figsize=(10, 4.4))
 for (label, by_k), marker, color in zip(ROWS.items(), "os^", ("C0", "C1", "C2")):
     ks, means, hits = [], [], []
     for k, globs in sorted(by_k.items()):
@@ -69,9 +69,10 @@ for ax in axes:
     ax.set_xticks([1, 2, 3, 5])
     ax.grid(alpha=0.3)
     ax.yaxis.label.set_size(9)
-axes[0].legend(fontsize=8)
+handles, labels = axes[0].get_legend_handles_labels()
+fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8)
 fig.suptitle("FetchReach, 30k env steps: the decision interval, flat SAC against HAS")
-fig.tight_layout()
+fig.tight_layout(rect=(0, 0.07, 1, 1))
 out = sys.argv[1] if len(sys.argv) > 1 else "interval.png"
 fig.savefig(out, dpi=110)
 print("wrote", out)
