@@ -8,33 +8,39 @@
 # and k=2 with twice the high level's updates (optim.high_updates_per_frame=0.5).
 L=../reach_levers_session12; E=../episode_length_session16; F=../family30k_session9; D=../family_drop_session17; R=../reach_session19; U=../updates_session18
 T=../episode_length_session16/table.py
+# rows that several tables share
+K3=$E/drop_has_s[012].json,$D/drop_has_s[34].json
+K3ROW="has, k=3 (the default, sessions 16-17)=$K3"
+SAC="sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json"
+K2="has, scheduler.k=2=$R/k2_s*.json,k2_s*.json"
+AR2="sacr, action_repeat=2=sacr_ar2_s*.json"
 echo "### scheduler.ell=0.4"
 python3 $T \
   "has, scheduler.ell=0.4=ell04_s*.json" \
-  "has, ell=0.8 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
-  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json"
+  "has, ell=0.8 (the default, sessions 16-17)=$K3" \
+  "$SAC"
 echo; echo "### scheduler.k=5"
 python3 $T \
   "has, scheduler.k=5=k5_s*.json,$R/k5_s[01].json" \
-  "has, k=3 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
-  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json"
+  "$K3ROW" \
+  "$SAC"
 echo; echo "### scheduler.k=2"
 python3 $T \
-  "has, scheduler.k=2=$R/k2_s*.json,k2_s*.json" \
-  "has, k=3 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
-  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json"
+  "$K2" \
+  "$K3ROW" \
+  "$SAC"
 echo; echo "### scheduler.k=2 with twice the high level's updates"
 python3 $T \
   "has, scheduler.k=2, high_updates_per_frame=0.5=k2hu05_s*.json" \
-  "has, scheduler.k=2=$R/k2_s*.json,k2_s*.json" \
+  "$K2" \
   "has, k=3, high_updates_per_frame=0.5 (session 18)=$U/hupf05_has_s*.json" \
-  "has, k=3 (the default, sessions 16-17)=$E/drop_has_s[012].json,$D/drop_has_s[34].json" \
-  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json" \
-  "sacr, action_repeat=2=sacr_ar2_s*.json"
+  "$K3ROW" \
+  "$SAC" \
+  "$AR2"
 echo; echo "### flat SAC, each action repeated 1, 2, 3 or 5 env steps"
 python3 $T \
-  "sac (sessions 9, 17)=$F/sac_s[012].json,$D/sac_s[34].json" \
-  "sacr, action_repeat=2=sacr_ar2_s*.json" \
+  "$SAC" \
+  "$AR2" \
   "sacr, action_repeat=3, 51 steps (session 12)=$L/sacr_sacr_s[012].json" \
   "sacr, action_repeat=3, seed 0 rerun here=sacr_ar3_s0.json" \
   "sacr, action_repeat=5=sacr_ar5_s*.json"
