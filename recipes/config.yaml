@@ -21,7 +21,7 @@ resume: null                # a run directory: continue that run from its checkp
 
 env:
   task: FetchReach          # FetchReach | FetchPush | FetchPickAndPlace | FetchSlide | PointMass | PointMassFar
-                            # | PointMaze_UMaze (torchrl_has.envs.TASKS)
+                            # | PointMaze_UMaze | AntMaze_UMaze (torchrl_has.envs.TASKS)
   num_envs: 1               # per collector worker
   reward: goal              # goal (sparse goal reward, the first reading) | contact (also 0 where the object
                             # moves: Sec. 4.1 read literally; object tasks, no her)

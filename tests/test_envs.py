@@ -9,6 +9,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs
 
+from torchrl_has.agents.hiro import subgoal_indices
 from torchrl_has.envs import (
     FETCH_TASKS,
     TASKS,
@@ -399,3 +400,19 @@ def test_point_maze_seeding() -> None:
     assert torch.equal(a["next", "observation"], b["next", "observation"])
     c = make_env("PointMaze_UMaze", seed=4).rollout(20, ReplayActions(actions), break_when_any_done=False)
     assert not torch.equal(a["next", "desired_goal"], c["next", "desired_goal"])
+
+
+def test_ant_maze_state_puts_the_position_first_and_rewards_match_goal() -> None:
+    env = make_env("AntMaze_UMaze", seed=0)
+    check_env_specs(env)
+    assert env.time_limit == 700 and goal_threshold("AntMaze_UMaze") == 0.45
+    assert terminates_on_success("AntMaze_UMaze") and not is_point_mass("AntMaze_UMaze")
+    td = env.rollout(5)
+    # the body's 27 coordinates (contact forces left out) behind the x-y position
+    _check_keys(td, (5,), state_dim=29, goal_dim=2)
+    assert torch.equal(td["next", "state"][..., :2], td["next", "achieved_goal"])
+    assert torch.equal(GoalReward("AntMaze_UMaze")(td["next", "achieved_goal"], td["next", "desired_goal"]),
+                       td["next", "reward"])
+    at_goal = GoalReward("AntMaze_UMaze")(td["next", "desired_goal"], td["next", "desired_goal"])
+    assert torch.equal(at_goal, torch.zeros_like(at_goal))
+    assert subgoal_indices("AntMaze_UMaze") == [0, 1]

@@ -449,7 +449,7 @@ def test_a_push_run_logs_how_often_the_object_moves(tmp_path):
 
 
 @pytest.mark.parametrize("task,variant,limit", [("PointMassFar", "has", None), ("PointMaze_UMaze", "has", None),
-                                                ("PointMaze_UMaze", "sac_her", 10)])
+                                                ("PointMaze_UMaze", "sac_her", 10), ("AntMaze_UMaze", "has", 20)])
 def test_the_suite_tasks_train_and_evaluate_whole_episodes(task, variant, limit):
     # the relabelling buffer samples ended episodes only: sac_her gets 10-step ones
     cfg = recipe_config(f"variant={variant}", *TINY, f"env.task={task}", "collector.total_frames=48",
@@ -457,7 +457,7 @@ def test_the_suite_tasks_train_and_evaluate_whole_episodes(task, variant, limit)
     trainer = Trainer(cfg)
     try:
         result = trainer.run()
-        assert trainer.max_eval_steps == limit or {"PointMassFar": 100, "PointMaze_UMaze": 300}[task]
+        assert trainer.max_eval_steps == limit or {"PointMassFar": 100, "PointMaze_UMaze": 300, "AntMaze_UMaze": 700}[task]
     finally:
         trainer.close()
     assert all(n > 0 for n in result["final"]["updates"].values())

@@ -1,5 +1,5 @@
 """Environments for HAS: the four gymnasium-robotics Fetch tasks, gymnasium-robotics'
-``PointMaze_UMaze`` and a 2-D point-mass toy (two settings of it: ``PointMass`` and the harder
+``PointMaze_UMaze`` and ``AntMaze_UMaze``, and a 2-D point-mass toy (two settings of it: ``PointMass`` and the harder
 ``PointMassFar``).
 
 Every environment built by :func:`make_env` exposes the same float32 keys, so that
@@ -8,7 +8,8 @@ to know which task it runs on:
 
 * ``"observation"``: ``cat(state, desired_goal)``, what the agent sees;
 * ``"state"``: the goal-free observation (Fetch's raw ``observation`` vector, the
-  maze's position and velocity, the toy's position), which the skill discriminator reads;
+  point maze's position and velocity, the ant's x-y position then its body's 27 joint
+  coordinates and velocities, the toy's position), which the skill discriminator reads;
 * ``"achieved_goal"`` / ``"desired_goal"``: the goal-space vectors;
 * ``"is_success"``: a per-env scalar (shape = env batch shape);
 * ``"reward"`` (``[*batch, 1]``), ``"done"`` / ``"terminated"`` / ``"truncated"``
@@ -40,6 +41,7 @@ from torchrl.envs import (
     Compose,
     DoubleToFloat,
     EnvBase,
+    ExcludeTransform,
     InitTracker,
     ParallelEnv,
     RenameTransform,
@@ -82,7 +84,15 @@ POINT_MASS_TASKS: dict[str, dict[str, Any]] = {
 # gymnasium-robotics' point in a U-shaped maze, sparse reward, episodic (continuing_task=False:
 # the episode ends at the goal, as the toy's does); start and goal are drawn per episode among
 # the maze's free cells. Its goal radius (0.45) is in PointMazeEnv.compute_reward.
-MAZE_TASKS: dict[str, str] = {"PointMaze_UMaze": "PointMaze_UMaze-v3"}
+MAZE_TASKS: dict[str, str] = {"PointMaze_UMaze": "PointMaze_UMaze-v3", "AntMaze_UMaze": "AntMaze_UMaze-v5"}
+# The ant in the same U-shaped maze (the HIRO and HRAC papers' benchmark family; here start
+# and goal are drawn per episode, as for the point, not HIRO's fixed start), 700-step
+# episodes. Its observation leaves out the x-y position (that is the achieved goal), so the
+# state puts the position first: state[:2] is the ant's position, as it is the point's.
+# Contact forces are left out of the observation (v5's default puts 78 of them in; v4's 27
+# coordinates are the ones HIRO's ant observed).
+_MAZE_KWARGS: dict[str, dict[str, Any]] = {"AntMaze_UMaze": {"include_cfrc_ext_in_observation": False}}
+_POSITION_FIRST_TASKS: tuple[str, ...] = ("AntMaze_UMaze",)
 _MAZE_GOAL_RADIUS = 0.45
 TASKS: tuple[str, ...] = FETCH_TASKS + tuple(POINT_MASS_TASKS) + tuple(MAZE_TASKS)
 # goal: the sparse goal reward (the first reading of Sec. 4.1, docs/DESIGN.md "The reward (Sec. 4.1)"); contact: also no penalty on
@@ -251,7 +261,7 @@ class GoalReward:
 
             gymnasium.register_envs(gymnasium_robotics)
             name = MAZE_TASKS.get(self.task, f"{self.task}-{_FETCH_VERSION}")
-            self._fetch = gymnasium.make(name).unwrapped
+            self._fetch = gymnasium.make(name, **_MAZE_KWARGS.get(self.task, {})).unwrapped
         return self._fetch.compute_reward
 
     def __call__(self, achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> torch.Tensor:
@@ -518,7 +528,8 @@ def _make_maze_base(task: str, device: str | torch.device, max_episode_steps: in
 
     gymnasium.register_envs(gymnasium_robotics)
     limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
-    raw = gymnasium.make(MAZE_TASKS[task], continuing_task=False, reward_type="sparse", **limit)
+    raw = gymnasium.make(MAZE_TASKS[task], continuing_task=False, reward_type="sparse", **limit,
+                         **_MAZE_KWARGS.get(task, {}))
     env = GymWrapper(_SuccessInfo(raw), device=device)
     env.set_info_dict_reader(
         default_info_dict_reader(["is_success"], spec=[Unbounded((), dtype=torch.float32)])
@@ -626,9 +637,17 @@ def make_env(
         else:
             batched_cls = ParallelEnv if parallel else SerialEnv
             base = batched_cls(num_envs, maker, device=device)
+        if task in _POSITION_FIRST_TASKS:
+            state = [
+                RenameTransform(["observation"], ["body"]),
+                CatTensors(["achieved_goal", "body"], out_key="state", del_keys=False, sort=False),
+                ExcludeTransform("body"),
+            ]
+        else:
+            state = [RenameTransform(["observation"], ["state"])]
         transforms = [
             DoubleToFloat(),
-            RenameTransform(["observation"], ["state"]),
+            *state,
             # sort=False: CatTensors sorts its in_keys by default, which would put the
             # goal first.
             CatTensors(
