@@ -64,6 +64,12 @@ def test_learns_once_a_horizon_is_stored_and_updates_every_network():
     assert n == 2 * 2 * 5 + 2
     assert agent.stored_steps == 0
     assert {"loss_objective", "loss_critic", "loss_termination", "loss_option_policy", "eta"} <= set(metrics)
+    # each option's ratios, before its steps and after them
+    for o in range(2):
+        assert {f"option{o}/clip_fraction_at_start", f"option{o}/policy_clip_fraction_weighted_at_end",
+                f"option{o}/correction_abs", f"option{o}/weight"} <= set(metrics)
+    # option 0 steps first: before them its policy is the one that collected the data
+    assert metrics["option0/policy_clip_fraction_weighted_at_start"] == 0.0
     after = agent.state_dict()
     for prefix in ("gaussians.", "q_critic.", "termination_network.", "option_policy."):
         changed = [k for k in before if k.startswith(prefix) and not torch.equal(before[k], after[k])]

@@ -161,6 +161,30 @@ def test_ppo_loss_of_the_other_option_uses_its_head():
     assert grad[0].abs().sum() == 0 and grad[1].abs().sum() > 0
 
 
+def test_ratio_diagnostics_split_the_correction_from_the_policy_change():
+    torch.manual_seed(0)
+    actor = make_moc_actor(IntraOptionGaussians(3, 2, 2, hidden=(8,)), Bounded(-1.0, 1.0, shape=(2,)))
+    loss = MOCPPOLoss(actor, make_option_value(make_discrete_critic(3, 2, hidden=(8,)).module), num_options=2,
+                      clip_epsilon=0.2)
+    # the policy unchanged; option 0's ratios 1, 1, 2 and 0.5: two of four outside [0.8, 1.2]
+    rho = torch.tensor([[0.0, 0.0], [0.0, 0.0], [math.log(2.0), 0.0], [math.log(0.5), 0.0]])
+    batch = _ppo_batch(actor, rho)
+    out = loss.ratio_diagnostics(batch, 0)
+    # PPO's own clip fraction agrees with TorchRL's on the same batch
+    assert out["clip_fraction"] == pytest.approx(0.5)
+    assert out["clip_fraction"] == pytest.approx(loss(batch, 0)["clip_fraction"].item())
+    # weights w(0) = (1, 0.25, 0.5, 0.1): (0.5 + 0.1) / 1.85 of the weight is clipped, none by the policy
+    assert out["clip_fraction_weighted"] == pytest.approx(0.6 / 1.85)
+    assert out["policy_clip_fraction_weighted"] == 0.0
+    assert out["correction_abs"] == pytest.approx((0.5 + 0.1) * math.log(2.0) / 1.85)
+    assert out["log_ratio_abs"] == pytest.approx(out["correction_abs"], abs=1e-6)
+    assert out["weight"] == pytest.approx(1.85 / 4)
+    # a policy moved away from the data's log-probabilities is counted as the policy's change
+    moved = batch.clone()
+    moved["option_action_log_prob"] = moved["option_action_log_prob"] - 1.0
+    assert loss.ratio_diagnostics(moved, 0)["policy_clip_fraction_weighted"] == pytest.approx(1.0)
+
+
 class _Beta(nn.Module):
     """beta(s, o) = sigmoid(logit_o), the same in every state."""
 

@@ -19,3 +19,9 @@ def collector_carrier(collector) -> TensorDictBase:
 def serial_envs(env) -> list:
     """The sub-envs of a started ``SerialEnv``: ``SerialEnv._envs`` (TorchRL 0.15)."""
     return list(env._envs)
+
+
+def ppo_clip_bounds(loss) -> tuple:
+    """The (low, high) bounds a ``ClipPPOLoss`` clamps its log-ratio with, the ones its
+    ``clip_fraction`` counts: ``ClipPPOLoss._clip_bounds`` (TorchRL 0.15)."""
+    return loss._clip_bounds

@@ -337,7 +337,10 @@ class MOCAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         mb = min(cfg.minibatch_size, size)
         totals: dict[str, float] = {}
         steps = 0
+        diagnostics: dict[str, float] = {}
         for option in range(n):
+            # the ratios before this option's steps and after them
+            before = self.ppo_loss.ratio_diagnostics(batch, option)
             for _ in range(cfg.epochs):
                 perm = torch.randperm(size)
                 for i in range(size // mb):
@@ -349,7 +352,20 @@ class MOCAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                     steps += 1
                     for key in ("loss_objective", "loss_critic", "clip_fraction"):
                         totals[key] = totals.get(key, 0.0) + out[key].item()
+            after = self.ppo_loss.ratio_diagnostics(batch, option)
+            diagnostics.update({f"option{option}/weight": before["weight"],
+                                f"option{option}/correction_abs": before["correction_abs"],
+                                f"option{option}/clip_fraction_at_start": before["clip_fraction"],
+                                f"option{option}/clip_fraction_weighted_at_start": before["clip_fraction_weighted"],
+                                # 0 for the first option; for the next ones, how far the shared
+                                # trunk's steps for the earlier options moved this option's policy
+                                f"option{option}/policy_clip_fraction_weighted_at_start":
+                                    before["policy_clip_fraction_weighted"]})
+            diagnostics.update({f"option{option}/{key}_at_end": after[key] for key in
+                                ("clip_fraction", "clip_fraction_weighted", "policy_clip_fraction_weighted",
+                                 "log_ratio_abs")})
         metrics = {key: value / max(steps, 1) for key, value in totals.items()}
+        metrics.update(diagnostics)
         term = self.termination_loss(batch)
         optimizer_step("termination", self.optimizers["termination"], term["loss_termination"])
         pi = self.option_policy_loss(batch)

@@ -40,6 +40,7 @@ from torchrl.objectives import ClipPPOLoss, LossModule
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from torchrl_has import _keys
+from torchrl_has._torchrl import ppo_clip_bounds
 from torchrl_has.modules.moc import all_option_probs, all_terminations
 
 ETA_SAMPLING = ("bernoulli", "mean")
@@ -241,6 +242,45 @@ class MOCPPOLoss(LossModule):
         if "loss_entropy" in out.keys():
             result.set("loss_entropy", out.get("loss_entropy").mean())
         return result
+
+    @torch.no_grad()
+    def ratio_diagnostics(self, tensordict: TensorDictBase, option: int) -> dict[str, float]:
+        """How far option ``option``'s PPO ratios are from 1 on a flat batch, split into the
+        correction's part and the policy's change, so that a high clip fraction can be read.
+
+        Returns:
+            ``clip_fraction``: the share of steps with |r_t(o) - 1| > eps (PPO's own figure,
+            every step counted alike); ``clip_fraction_weighted``: the same with each step
+            counted by its update weight w_t(o) (the steps that move the loss);
+            ``policy_clip_fraction_weighted``: the weighted share with the policy's own ratio
+            pi_theta / pi_old outside the clip range (the correction left out);
+            ``log_ratio_abs``: mean |log r_t(o)|, weighted; ``correction_abs``: mean |rho_t(o)|,
+            weighted; ``weight``: mean w_t(o).
+        """
+        k = self.tensor_keys
+        weight = tensordict.get(k.weight)[..., option]
+        rho = tensordict.get(k.log_ratio)[..., option]
+        old = tensordict.get(k.old_log_prob)[..., option]
+        td = tensordict.copy()
+        one_hot = torch.zeros(*td.batch_size, self.num_options, device=weight.device, dtype=weight.dtype)
+        one_hot[..., option] = 1.0
+        td.set(k.option, one_hot)
+        dist = self.ppo.actor_network.get_dist(td)
+        log_prob = dist.log_prob(td.get(self.ppo.tensor_keys.action)).reshape(weight.shape)
+        policy = log_prob - old
+        log_ratio = policy + rho
+        low, high = ppo_clip_bounds(self.ppo)
+        outside = ((log_ratio < low) | (log_ratio > high)).to(weight.dtype)
+        policy_outside = ((policy < low) | (policy > high)).to(weight.dtype)
+        total = weight.sum().clamp_min(1e-12)
+        return {
+            "clip_fraction": outside.mean().item(),
+            "clip_fraction_weighted": ((weight * outside).sum() / total).item(),
+            "policy_clip_fraction_weighted": ((weight * policy_outside).sum() / total).item(),
+            "log_ratio_abs": ((weight * log_ratio.abs()).sum() / total).item(),
+            "correction_abs": ((weight * rho.abs()).sum() / total).item(),
+            "weight": weight.mean().item(),
+        }
 
 
 class MOCTerminationLoss(LossModule):
