@@ -43,6 +43,7 @@ COMMON = [
 # settings that bring each baseline's own learner into these short runs
 EXTRA = {
     "moc": ["moc.horizon=500", "moc.epochs=2"],
+    "ppo": ["moc.horizon=500", "moc.epochs=2"],
     "hrac": ["hiro.adjacency_interval=1000", "hiro.adjacency_updates=20"],
     "has_fixed": ["scheduler.option_dim=2"],  # a fixed skill's option is the toy's 2-D action
 }

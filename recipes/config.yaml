@@ -6,12 +6,12 @@
 defaults:
   - _self_
   - variant: has_her        # has_her (the default: learns FetchReach within minutes) | has | has_incentive | has_dynamic | hidio | has_static | has_co | sac | sacr
-                            # the subgoal baselines: hiro | hrac; discrete options: moc | adinfo
+                            # the subgoal baselines: hiro | hrac; discrete options: moc | adinfo; MOC's control: ppo
                             # beyond the paper: has_her | sac_her (hindsight relabelling)
                             # controls: has_fixed (HAS over fixed, non-learned skills)
 
 seed: 0
-algorithm: has              # has | sac | hiro | moc | adinfo (set by the variant)
+algorithm: has              # has | sac | hiro | moc | adinfo | ppo (set by the variant)
 action_repeat: 1            # SACR's k (set by the variant)
 action_repeat_past_end: true  # true: TorchRL's FrameSkipTransform repeats across the episode's end (51 env
                             # steps on Fetch with k=3); false: stop at the time limit (EpisodeFrameSkip)
@@ -119,7 +119,7 @@ hiro:                       # HIRO and HRAC (algorithm: hiro; the variants hiro,
   adjacency_hidden: 128
   adjacency_embedding: 32
 
-moc:                        # MOC (algorithm: moc; variant moc): the authors' PPO option-critic, multi-updates
+moc:                        # MOC (algorithm: moc; variant moc): the authors' PPO option-critic, multi-updates; also ppo's settings
   num_options: 2            # the authors' continuous default
   horizon: 2048             # env steps per PPO batch (a collected batch is never split)
   epochs: 10                # passes per option over each batch

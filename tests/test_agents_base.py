@@ -13,11 +13,11 @@ from torchrl_has.train import TrainConfig, make_agent, make_train_env
 
 
 def test_every_algorithm_is_registered_under_its_name():
-    assert list(ALGORITHMS) == ["has", "sac", "hiro", "moc", "adinfo"]
+    assert list(ALGORITHMS) == ["has", "sac", "hiro", "moc", "ppo", "adinfo"]
     assert all(entry.name == name for name, entry in ALGORITHMS.items())
 
 
-@pytest.mark.parametrize("name", ["has", "sac", "hiro", "moc", "adinfo"])
+@pytest.mark.parametrize("name", ["has", "sac", "hiro", "moc", "ppo", "adinfo"])
 def test_each_agent_keeps_the_contract(name):
     cfg = TrainConfig(task="PointMass", algorithm=name, agent=HASConfig(hidden=(8,)))
     env = make_train_env(cfg, seed=0, num_envs=1)

@@ -54,6 +54,8 @@ def _learner_params(trainer: Trainer) -> dict[str, list[torch.Tensor]]:
         return {"sac": list(agent.loss.parameters())}
     if trainer.cfg.algorithm == "adinfo":
         return {"low": list(agent.td3.parameters()), "high": list(agent.option_network.parameters())}
+    if trainer.cfg.algorithm == "ppo":
+        return {"ppo": [*agent.gaussian.parameters(), *agent.value.parameters()]}
     if trainer.cfg.algorithm == "moc":
         return {"moc": [*agent.gaussians.parameters(), *agent.q_critic.parameters()],
                 "termination": list(agent.termination_network.parameters()),
@@ -83,7 +85,7 @@ def test_the_paper_variants_are_all_there():
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_every_variant_trains_each_learner(variant):
     # has_fixed: PointMass's action is 2-D, so are its options
-    extra = {"hiro": HIRO_TINY, "hrac": HIRO_TINY, "moc": MOC_TINY,
+    extra = {"hiro": HIRO_TINY, "hrac": HIRO_TINY, "moc": MOC_TINY, "ppo": MOC_TINY,
              "has_fixed": ["scheduler.option_dim=2"]}.get(variant, [])
     cfg = recipe_config(f"variant={variant}", *TINY, *extra)
     trainer = Trainer(cfg)
@@ -120,7 +122,7 @@ def test_variant_settings_reach_the_config():
 
 
 @pytest.mark.parametrize("variant", ["has", "has_incentive", "has_dynamic", "hidio", "has_static",
-                                     "has_co", "sac", "sacr", "hiro", "hrac", "moc", "adinfo"])
+                                     "has_co", "sac", "sacr", "hiro", "hrac", "moc", "adinfo", "ppo"])
 def test_the_paper_variants_do_not_relabel(variant):
     assert not recipe_config(f"variant={variant}").her.enabled
 

@@ -6,6 +6,7 @@
 - :mod:`~torchrl_has.agents.sac`: flat SAC and SACR;
 - :mod:`~torchrl_has.agents.hiro`: HIRO and HRAC;
 - :mod:`~torchrl_has.agents.moc`: MOC;
+- :mod:`~torchrl_has.agents.ppo`: flat PPO, MOC's learner without options (its control);
 - :mod:`~torchrl_has.agents.adinfo`: adInfoHRL.
 """
 
@@ -14,10 +15,11 @@ from torchrl_has.agents.has import HASAgent, HASConfig, make_has_env
 from torchrl_has.agents.sac import FlatSACAgent, SACConfig
 from torchrl_has.agents.hiro import HIROAgent, HIROConfig, make_hiro_env, subgoal_indices
 from torchrl_has.agents.moc import MOCAgent, MOCConfig
+from torchrl_has.agents.ppo import PPOAgent
 from torchrl_has.agents.adinfo import AdInfoAgent, AdInfoConfig
 
 __all__ = [
     "ALGORITHMS", "AdInfoAgent", "AdInfoConfig", "Agent", "Algorithm", "FlatSACAgent", "HASAgent",
-    "HASConfig", "HIROAgent", "HIROConfig", "MOCAgent", "MOCConfig", "NonFiniteError", "SACConfig",
+    "HASConfig", "HIROAgent", "HIROConfig", "MOCAgent", "MOCConfig", "NonFiniteError", "PPOAgent", "SACConfig",
     "algorithm", "make_has_env", "make_hiro_env", "register", "subgoal_indices",
 ]

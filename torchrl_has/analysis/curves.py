@@ -87,6 +87,7 @@ PAPER_NAMES: dict[str, str] = {
     "hiro": "HIRO",
     "hrac": "HRAC",
     "moc": "MOC",
+    "ppo": "PPO (MOC's control)",
     "adinfo": "adInfoHRL",
     "sac": "SAC",
     "sacr": "SACR",
