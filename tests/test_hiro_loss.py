@@ -115,3 +115,58 @@ def test_the_adjacency_penalty_by_hand_and_its_gradient_reaches_the_subgoal_only
     penalty(state[:1], subgoal).backward()
     assert subgoal.grad is not None and subgoal.grad.abs().sum() > 0
     assert all(p.grad is None for p in net.parameters()) and all(p.requires_grad for p in net.parameters())
+
+
+def _segments(b=16, c=4, state_dim=5, act_dim=2, seed=0):
+    """A batch of random high-level transitions (some segments cut short)."""
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict({
+        "segment_states": torch.randn(b, c, state_dim, generator=g),
+        "segment_actions": torch.rand(b, c, act_dim, generator=g) * 2 - 1,
+        "segment_length": torch.randint(1, c + 1, (b, 1), generator=g),
+        "subgoal_proposal": torch.rand(b, 2, generator=g) * 2 - 1,
+        "next": {"state": torch.randn(b, state_dim, generator=g)},
+    }, [b])
+
+
+@pytest.mark.parametrize("actor", ["library", "other"])
+@pytest.mark.parametrize("rows", [4, 7, 127, 2048])
+def test_the_blocked_correction_gives_the_one_pass_actions_and_choices(actor, rows, monkeypatch):
+    # "library": make_deterministic_actor's MLP and TanhModule on plain tensors; "other":
+    # any actor, on each block's tensordict. Either way each row's action is the one-pass
+    # action bit for bit, so the choices and the relabelled proposals are too. 384 rows:
+    # 127 leaves 3 over, which join the last block.
+    from torchrl.data import Bounded
+
+    from torchrl_has.modules.subgoal import make_deterministic_actor
+    from torchrl_has.objectives import hiro
+
+    torch.manual_seed(0)
+    if actor == "library":
+        low_actor = make_deterministic_actor(7, Bounded(-2.0, 0.5, shape=(2,)), in_keys=["state_norm", "subgoal_norm"],
+                                             out_key="action", hidden=(32, 32))
+    else:
+        net = nn.Sequential(nn.Linear(7, 16), nn.Tanh(), nn.Linear(16, 2))
+        low_actor = TensorDictModule(lambda s, g: net(torch.cat([s, g], -1)), in_keys=["state_norm", "subgoal_norm"],
+                                     out_keys=["action"])
+    norm = ObservationNorm(5, in_key="state", out_key="state_norm")
+    norm.norm.update(torch.randn(100, 5) * 3 + 1)
+    indices, scale = torch.tensor([0, 2]), torch.tensor([0.5, 0.3])
+    batch = _segments()
+    seen, out = {}, {}
+    for path, r in (("one pass", None), ("blocked", rows)):
+        def record(actions, predicted, length, path=path):  # the actions the actor gave
+            seen[path] = predicted.clone()
+            return subgoal_log_likelihood(actions, predicted, length)
+        monkeypatch.setattr(hiro, "subgoal_log_likelihood", record)
+        out[path] = correct_subgoals(batch.clone(), low_actor, norm, indices, scale, 6,
+                                     generator=torch.Generator().manual_seed(1), rows=r)
+    assert seen["one pass"].shape == (16, 6, 4, 2)
+    assert torch.equal(seen["blocked"], seen["one pass"])
+    assert torch.equal(out["blocked"][0], out["one pass"][0]) and torch.equal(out["blocked"][1], out["one pass"][1])
+    assert out["one pass"][1].unique().numel() > 1  # the choices differ between transitions
+
+
+def test_the_correction_refuses_blocks_under_4_rows():
+    with pytest.raises(ValueError, match="rows must be >= 4"):
+        correct_subgoals(_segments(), _low_actor(), _identity_norm(), INDICES, SCALE, rows=3)

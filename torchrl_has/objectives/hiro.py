@@ -15,10 +15,12 @@ from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
+from torchrl.modules import TanhModule
 
 from torchrl_has import _keys
+from torchrl_has.modules._nets import is_relu_mlp
 
 
 def candidate_subgoals(
@@ -57,6 +59,13 @@ def subgoal_log_likelihood(
     return -0.5 * (sq * mask.unsqueeze(1)).sum(-1)
 
 
+#: rows of the low actor's pass at once in the correction: one block's activations
+#: (2048 x 256 floats, 2 MiB) stay in cache, where one pass over all B x n x c rows (25,600
+#: on the defaults, 26 MiB per layer) spent most of its time allocating and faulting in
+#: fresh memory on this CPU
+CORRECTION_ROWS = 2048
+
+
 @torch.no_grad()
 def correct_subgoals(
     batch: TensorDictBase,
@@ -67,6 +76,7 @@ def correct_subgoals(
     n: int = 10,
     *,
     generator: torch.Generator | None = None,
+    rows: int | None = CORRECTION_ROWS,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """HIRO's off-policy correction of a batch of high-level transitions.
 
@@ -83,6 +93,11 @@ def correct_subgoals(
         normalize_state: writes ``"state_norm"`` from ``"state"``.
         indices, scale: the subgoal coordinates and the subgoal box's half-width.
         n: number of candidates (HIRO: 10).
+        rows: the actor runs on blocks of this many of the B x n x c (state, candidate
+            subgoal) rows (at least 4; on plain tensors where it is
+            ``make_deterministic_actor``'s MLP and ``TanhModule``); ``None``: on all of them
+            in one tensordict. Each row's action is the same either way, bit for bit
+            (tested).
 
     Returns:
         The corrected proposals ``[B, G]`` (in [-1, 1]) and the chosen candidate's index
@@ -98,12 +113,69 @@ def correct_subgoals(
     b, k = cands.shape[:2]
     c = states.shape[1]
     per_step = cands.unsqueeze(2) + (pos[:, :1] - pos).unsqueeze(1)  # [B, K, c, G]
-    td = TensorDict({_keys.STATE: states.unsqueeze(1).expand(b, k, *states.shape[1:]),
-                     _keys.SUBGOAL_NORM: per_step / scale}, [b, k, c])
-    predicted = low_actor(normalize_state(td)).get(_keys.ACTION)
+    if rows is None:
+        td = TensorDict({_keys.STATE: states.unsqueeze(1).expand(b, k, *states.shape[1:]),
+                         _keys.SUBGOAL_NORM: per_step / scale}, [b, k, c])
+        predicted = low_actor(normalize_state(td)).get(_keys.ACTION)
+    else:
+        predicted = _blocked_actions(low_actor, normalize_state, states, per_step / scale, rows)
     best = subgoal_log_likelihood(actions, predicted, length).argmax(-1)
     chosen = cands[torch.arange(b), best]
     return chosen / scale, best
+
+
+def _blocked_actions(low_actor: TensorDictModuleBase, normalize_state: TensorDictModuleBase, states: torch.Tensor,
+                     subgoals: torch.Tensor, rows: int) -> torch.Tensor:
+    """mu(s_i, g~_i) ``[B, K, c, A]`` for states ``[B, c, S]`` and subgoals ``[B, K, c, G]``,
+    ``rows`` rows at a time."""
+    if rows < _MIN_ROWS:
+        raise ValueError(f"rows must be >= {_MIN_ROWS} or None, got {rows}")
+    b, k, c = subgoals.shape[:3]
+    blocks = _blocks(b * k * c, rows)
+    # the norm is elementwise: the segment's states once, not once per candidate
+    norm = normalize_state(TensorDict({_keys.STATE: states}, [b, c])).get(_keys.STATE_NORM)
+    parts = {_keys.STATE_NORM: norm.unsqueeze(1).expand(b, k, c, norm.shape[-1]), _keys.SUBGOAL_NORM: subgoals}
+    mlp, squash = _mlp_and_squash(low_actor)
+    if mlp is None:  # another actor: itself on each block's tensordict
+        flat = TensorDict({key: value.reshape(b * k * c, value.shape[-1]) for key, value in parts.items()}, [b * k * c])
+        out = torch.cat([low_actor(flat[i:j]).get(_keys.ACTION) for i, j in blocks])
+        return out.reshape(b, k, c, -1)
+    head = low_actor.module[0]
+    x = torch.cat([parts[key] for key in head.in_keys], -1).reshape(b * k * c, -1)
+    param = None
+    for i, j in blocks:
+        h = x[i:j]
+        for layer in mlp:  # the MLP's own layers, in order; ReLU in place (no gradient here)
+            h = torch.relu_(h) if isinstance(layer, nn.ReLU) else layer(h)
+        if param is None:
+            param = h.new_empty(x.shape[0], h.shape[-1])
+        param[i:j] = h
+    param = param.reshape(b, k, c, -1)
+    return squash(TensorDict({squash.in_keys[0]: param}, [b, k, c])).get(squash.out_keys[0])
+
+
+# a product of fewer than 4 rows rounds differently from the one-pass product here (MKL
+# takes another kernel; measured), so no block has fewer, unless the whole batch has
+_MIN_ROWS = 4
+
+
+def _blocks(total: int, rows: int) -> list[tuple[int, int]]:
+    """[start, end) of blocks of ``rows`` rows, a remainder under 4 rows joined to the last."""
+    starts = list(range(0, total, rows))
+    if len(starts) > 1 and total - starts[-1] < _MIN_ROWS:
+        starts.pop()
+    return list(zip(starts, starts[1:] + [total]))
+
+
+def _mlp_and_squash(actor) -> tuple[nn.Module | None, TensorDictModuleBase | None]:
+    """The ReLU MLP and the TanhModule of a ``make_deterministic_actor`` actor, else Nones."""
+    modules = list(getattr(actor, "module", ())) if isinstance(actor, TensorDictSequential) else []
+    if len(modules) != 2 or not isinstance(modules[1], TanhModule):
+        return None, None
+    mlp = getattr(modules[0], "module", None)
+    if not is_relu_mlp(mlp) or modules[0].out_keys != modules[1].in_keys or modules[1].out_keys != [_keys.ACTION]:
+        return None, None
+    return mlp, modules[1]
 
 
 class AdjacencyLoss(nn.Module):
