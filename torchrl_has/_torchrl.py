@@ -19,3 +19,16 @@ def collector_carrier(collector) -> TensorDictBase:
 def serial_envs(env) -> list:
     """The sub-envs of a started ``SerialEnv``: ``SerialEnv._envs`` (TorchRL 0.15)."""
     return list(env._envs)
+
+
+def loss_mask_keys(loss) -> tuple:
+    """The batch entries a ``LossModule``'s reduction masks its loss with where present:
+    ``LossModule._loss_mask_keys()`` (TorchRL 0.15)."""
+    return tuple(loss._loss_mask_keys())
+
+
+def tanh_module_box(params: TensorDictBase, out_key) -> tuple:
+    """A ``TanhModule``'s (low, high) for ``out_key`` from its parameters and buffers, its
+    buffers ``{key}_low`` and ``{key}_high`` (TorchRL 0.15)."""
+    name = out_key if isinstance(out_key, str) else "_".join(out_key)
+    return params.get(f"{name}_low"), params.get(f"{name}_high")

@@ -1,4 +1,5 @@
-"""A fast path for the two HAS SAC losses: the same math on plain tensors.
+"""Fast paths for the two HAS SAC losses and for TD3 (HIRO, HRAC): the same math on
+plain tensors.
 
 TorchRL's ``SACLoss`` spends most of an update on this CPU in TensorDict bookkeeping
 (profiled on this CPU: its forward pass took about twice as long as its backward).
@@ -24,6 +25,11 @@ second implementation of backpropagation; docs/PERFORMANCE.md has the figures.)
 ``tests/test_fast_loss.py`` checks that the fast path gives the reference path's losses and
 gradients on the same batch and seed (also with clamped actions, non-unit bounds, single
 losses and weighted sums of them).
+
+:class:`FastTD3Loss` does the same for TorchRL's ``TD3Loss`` on this library's deterministic
+actors and critics, with the very operations TorchRL's vmapped critics run (one batched
+matmul and a bias add per layer), so its losses and gradients are bitwise those of
+``TD3Loss`` on this torch (``tests/test_fast_td3_loss.py``).
 """
 
 from __future__ import annotations
@@ -33,10 +39,14 @@ import math
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.modules import TanhModule
 from torchrl.modules.distributions import TanhNormal
-from torchrl.objectives import SoftUpdate
+from torchrl.objectives import SoftUpdate, TD3Loss
 from torchrl.objectives.sac import compute_rsample_log_prob
+from torchrl.objectives.utils import distance_loss
 
+from torchrl_has._torchrl import loss_mask_keys, tanh_module_box
 from torchrl_has.modules._nets import is_relu_mlp, stacked_linear_layers, stacked_mlp
 from torchrl_has.objectives.high_level import HighLevelSACLoss, extended_state_value
 from torchrl_has.objectives.low_level import LowLevelSACLoss
@@ -184,6 +194,137 @@ class FastSACLoss:
         loss_alpha = (-loss.log_alpha * (log_prob.detach() + loss.target_entropy)).mean()
         return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
                 "alpha": alpha}
+
+
+class FastTD3Loss:
+    """``loss(tensordict)``'s ``loss_actor`` and ``loss_qvalue`` of TorchRL's ``TD3Loss``,
+    without TensorDict overhead.
+
+    On this CPU TD3Loss's tensordict building and vmap took about half of its forward pass,
+    a quarter to a third of a HIRO TD3 step (docs/PERFORMANCE.md). This path reads the loss's own parameters (so its optimisers, target
+    updater and checkpoints are unchanged) and runs, term for term, what ``TD3Loss`` runs:
+
+    - the twin critics as vmap runs them: per layer one ``bmm`` over the stacked weights and
+      a bias add (not ``baddbmm``, whose rounding differs), ReLU between;
+    - the actor's loss, -Q_1(s, mu(s)) with the critics' parameters detached; both critics
+      run, as in ``TD3Loss`` (the first alone, as one matmul, rounds differently);
+    - the target: the target actor's action plus the clipped smoothing noise (the same draw,
+      ``randn_like`` of the stored action, after the actor's loss as in ``TD3Loss``),
+      clamped to the action box, min over the target critics, TD(0).
+
+    Where the batch holds what this path does not reproduce (prioritised-replay weights,
+    a loss mask, steps to the next observation), the call is ``loss(tensordict)`` itself. It does not write the
+    ``td_error`` priority into the batch, as ``TD3Loss`` does: no prioritised buffer reads it
+    here.
+
+    Args:
+        loss: a ``TD3Loss`` with target networks, a TD(0) value estimator and mean reduction,
+            on an actor of ``make_deterministic_actor`` (a ReLU MLP and a ``TanhModule``) and
+            ReLU-MLP critics (``make_critic``).
+    """
+
+    def __init__(self, loss: TD3Loss) -> None:
+        if not isinstance(loss, TD3Loss):
+            raise TypeError(f"FastTD3Loss takes a TD3Loss, got {type(loss).__name__}")
+        if type(loss.value_estimator).__name__ != "TD0Estimator" or loss.reduction != "mean":
+            raise ValueError("FastTD3Loss reproduces a TD(0) target with mean reduction only")
+        if not (loss.delay_actor and loss.delay_qvalue):
+            raise ValueError("FastTD3Loss needs the target actor and critics (delay_actor, delay_qvalue)")
+        if loss.value_estimator.average_rewards:
+            raise ValueError("FastTD3Loss does not standardise rewards")
+        actor = loss.actor_network
+        modules = list(actor.module) if isinstance(actor, TensorDictSequential) else []
+        if (len(modules) != 2 or not isinstance(modules[1], TanhModule)
+                or not is_relu_mlp(getattr(modules[0], "module", None))):
+            raise ValueError("FastTD3Loss reproduces make_deterministic_actor actors (a ReLU MLP and a TanhModule)")
+        if not is_relu_mlp(loss.qvalue_network.module):
+            raise ValueError("FastTD3Loss reproduces critics that are ReLU MLPs (make_critic) only")
+        self.loss = loss
+        head, self.squash = modules
+        keys = loss.tensor_keys
+        self.action_key = keys.action
+        self.reward_key = ("next", keys.reward)
+        self.terminated_key = ("next", keys.terminated)
+        self.done_key = ("next", keys.done)
+        self.actor_keys = list(head.in_keys)
+        self.critic_keys = list(loss.qvalue_network.in_keys)
+        self.action_slot = self.critic_keys.index(self.action_key)
+        # what makes TD3Loss read more of the batch (a mask, priority weights, a multi-step
+        # discount): then the reference is called
+        self.fallback_keys = [*loss_mask_keys(loss), loss.value_estimator.tensor_keys.steps_to_next_obs]
+        if loss.use_prioritized_weights in (True, "auto"):
+            self.fallback_keys.append(keys.priority_weight)
+        # the parameters themselves, which the optimisers, the target updater and
+        # load_state_dict change in place
+        self.actor = self._actor(loss.actor_network_params)
+        self.target_actor = self._actor(loss.target_actor_network_params)
+        self.critics = FastSACLoss._layers(loss.qvalue_network_params)
+        self.target_critics = FastSACLoss._layers(loss.target_qvalue_network_params)
+
+    def _actor(self, params) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor, torch.Tensor]:
+        """The actor's (weight, bias) pairs and its TanhModule's box, from its parameters."""
+        # the TensorDictSequential's module 0 is the MLP's TensorDictModule, 1 the TanhModule
+        layers = stacked_linear_layers(params.get("module").get("0").get("module"))
+        if layers is None:
+            raise ValueError("FastTD3Loss reads actors of Linear layers (weight and bias) only")
+        return (layers, *tanh_module_box(params.get("module").get("1"), self.squash.out_keys[0]))
+
+    def _act(self, actor, inputs: list[torch.Tensor]) -> torch.Tensor:
+        """The deterministic action: the MLP (as TorchRL's ``MLP``), then TanhModule's map."""
+        layers, low, high = actor
+        x = torch.cat(inputs, -1)
+        for i, (w, b) in enumerate(layers):
+            x = F.linear(x, w, b)
+            if i < len(layers) - 1:
+                x = torch.relu(x)
+        x = x.tanh()
+        if self.squash.clamp:
+            eps = torch.finfo(x.dtype).resolution
+            x = x.clamp(-1 + eps, 1 - eps)
+        if self.squash.non_trivial:  # as TanhModule tests it
+            x = low + (high - low) * (x + 1) / 2
+        return x
+
+    @staticmethod
+    def _critics(layers, x: torch.Tensor) -> torch.Tensor:
+        """Every critic on ``x`` ([B, in]) -> [heads, B]: what vmap over the critic runs."""
+        h = x.expand(layers[0][0].shape[0], *x.shape)
+        for i, (w, b) in enumerate(layers):
+            h = torch.bmm(h, w.transpose(-1, -2)) + b.unsqueeze(-2)
+            if i < len(layers) - 1:
+                h = torch.relu_(h)  # the add's backward does not need its output
+        return h.squeeze(-1)
+
+    def _critic_input(self, td: TensorDictBase, prefix: tuple, action: torch.Tensor | None = None) -> torch.Tensor:
+        parts = [td.get(prefix + (k,) if isinstance(k, str) else prefix + tuple(k)) for k in self.critic_keys]
+        if action is not None:
+            parts[self.action_slot] = action
+        return torch.cat(parts, -1)
+
+    def _actor_input(self, td: TensorDictBase, prefix: tuple) -> list[torch.Tensor]:
+        return [td.get(prefix + (k,) if isinstance(k, str) else prefix + tuple(k)) for k in self.actor_keys]
+
+    def __call__(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+        if any(td.get(key, None) is not None for key in self.fallback_keys):
+            return self.loss(td)
+        loss = self.loss
+        action = self._act(self.actor, self._actor_input(td, ()))
+        detached = [(w.detach(), b.detach()) for w, b in self.critics]
+        loss_actor = (-self._critics(detached, self._critic_input(td, (), action))[0]).mean()
+
+        stored = td.get(self.action_key)
+        noise = (torch.randn_like(stored) * loss.policy_noise).clamp(-loss.noise_clip, loss.noise_clip)
+        with torch.no_grad():
+            next_action = (self._act(self.target_actor, self._actor_input(td, ("next",))) + noise).clamp(
+                loss.min_action, loss.max_action)
+            next_value = self._critics(self.target_critics, self._critic_input(td, ("next",), next_action)).min(0)[0]
+            terminated = td.get(self.terminated_key, None)
+            not_terminated = (~(td.get(self.done_key) if terminated is None else terminated)).int()
+            target = (td.get(self.reward_key) + loss.value_estimator.gamma * not_terminated
+                      * next_value.unsqueeze(-1)).squeeze(-1)
+        current = self._critics(self.critics, self._critic_input(td, ()))
+        loss_qvalue = distance_loss(current, target.expand_as(current), loss_function=loss.loss_function).sum(0).mean()
+        return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue}
 
 
 class ForeachSoftUpdate(SoftUpdate):
