@@ -1,4 +1,5 @@
-"""HIROAgent: its transitions, its acting policy, and the settings it refuses by name."""
+"""HIROAgent: its transitions, its acting policy, the settings it refuses by name, and its
+fast path's updates against the reference path's."""
 
 from __future__ import annotations
 
@@ -8,8 +9,11 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.data import Bounded
 
-from torchrl_has.agents.hiro import HIROConfig, subgoal_indices
+from torchrl_has import _keys
+from torchrl_has.agents.hiro import HIROAgent, HIROConfig, subgoal_indices
 from torchrl_has.train import make_agent, make_train_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,3 +90,72 @@ def test_the_variants_reach_the_config():
 def test_bad_hiro_settings_are_refused_by_name(overrides, message):
     with pytest.raises(ValueError, match=message):
         recipe_config("variant=hiro", *overrides)
+
+
+B, OBS, STATE, ACT, G = 64, 13, 10, 4, 3
+
+
+def _stored(level: str, c: int, seed: int) -> TensorDict:
+    """A sampled batch of a level's replay buffer (raw inputs, as stored)."""
+    g = torch.Generator().manual_seed(seed)
+    n = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
+    flags = lambda: torch.rand(B, 1, generator=g) < 0.2  # noqa: E731
+    if level == "low":
+        return TensorDict({
+            _keys.STATE: n(B, STATE), _keys.SUBGOAL: 0.1 * n(B, G), _keys.ACTION: torch.rand(B, ACT, generator=g) * 2 - 1,
+            "next": {_keys.STATE: n(B, STATE), _keys.SUBGOAL: 0.1 * n(B, G),
+                     _keys.SUBGOAL_REWARD: -torch.rand(B, 1, generator=g), _keys.DONE: flags(),
+                     _keys.TERMINATED: flags()},
+        }, [B])
+    return TensorDict({
+        _keys.OBSERVATION: n(B, OBS), _keys.SUBGOAL_PROPOSAL: torch.rand(B, G, generator=g) * 2 - 1,
+        _keys.SEGMENT_STATES: n(B, c, STATE), _keys.SEGMENT_ACTIONS: torch.rand(B, c, ACT, generator=g) * 2 - 1,
+        _keys.SEGMENT_LENGTH: torch.randint(1, c + 1, (B, 1), generator=g),
+        "next": {_keys.OBSERVATION: n(B, OBS), _keys.STATE: n(B, STATE), _keys.REWARD: -torch.rand(B, 1, generator=g),
+                 _keys.DONE: flags(), _keys.TERMINATED: flags()},
+    }, [B])
+
+
+@pytest.mark.parametrize("variant", ["hiro", "hrac"])
+def test_the_fast_agent_learns_what_the_reference_agent_learns_bit_for_bit(variant):
+    # updates of both levels (the correction's blocks of rows included, and HRAC's
+    # penalty) from the same seed leave every parameter, target, statistic and metric the same
+    config = dict(c=4, adjacency=variant == "hrac", adjacency_updates=3, adjacency_batch=8)
+    agents = {}
+    for fast in (False, True):
+        torch.manual_seed(0)
+        agent = HIROAgent(HIROConfig(**config), obs_dim=OBS, state_dim=STATE,
+                          action_spec=Bounded(-1.0, 1.0, shape=(ACT,)), indices=[0, 1, 2], hidden=(32, 32),
+                          fast_losses=fast)
+        agent._correction_rows = 100 if fast else None  # several blocks on this small batch
+        agents[fast] = agent
+    metrics = {False: [], True: []}
+    for fast, agent in agents.items():
+        torch.manual_seed(1)
+        g = torch.Generator().manual_seed(2)
+        agent.obs_norm.norm.update(torch.randn(500, OBS, generator=g))
+        agent.state_norm.norm.update(torch.randn(500, STATE, generator=g))
+        if agent.adjacency_memory is not None:  # psi trained on a few visited cells
+            states = torch.randn(1, 40, STATE, generator=g).cumsum(1) * 0.02
+            agent.adjacency_memory.add(TensorDict({_keys.STATE: states,
+                                                   ("next", _keys.DONE): torch.zeros(1, 40, 1, dtype=torch.bool)},
+                                                  [1, 40]))
+            agent.train_adjacency()
+        for step in range(4):
+            metrics[fast].append(agent.update_low(_stored("low", 4, 10 + step)))
+            metrics[fast].append(agent.update_high(_stored("high", 4, 20 + step)))
+    assert metrics[True] == metrics[False]
+    assert 0 < metrics[True][1]["relabelled"] < 1  # the correction chose among candidates
+    ref, fast = agents[False].state_dict(), agents[True].state_dict()
+    assert ref.keys() == fast.keys()
+    for key, value in ref.items():
+        assert torch.equal(fast[key], value) if isinstance(value, torch.Tensor) else fast[key] == value, key
+    for name, state in agents[False].optimizer_state_dict().items():
+        other = agents[True].optimizer_state_dict()[name]["state"]
+        for i, moments in state["state"].items():
+            for key, value in moments.items():
+                assert torch.equal(other[i][key], value), (name, i, key)
+    moved = HIROAgent(HIROConfig(**config), obs_dim=OBS, state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)),
+                      indices=[0, 1, 2], hidden=(32, 32)).state_dict()
+    assert not torch.equal(moved["low_loss.target_qvalue_network_params.module.0.weight"],
+                           fast["low_loss.target_qvalue_network_params.module.0.weight"])

@@ -52,7 +52,8 @@ from torchrl_has.modules.subgoal import (
     SubgoalReward,
     make_deterministic_actor,
 )
-from torchrl_has.objectives.hiro import AdjacencyLoss, AdjacencyPenalty, correct_subgoals
+from torchrl_has.objectives.fast import FastTD3Loss, ForeachSoftUpdate
+from torchrl_has.objectives.hiro import CORRECTION_ROWS, AdjacencyLoss, AdjacencyPenalty, correct_subgoals
 from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
 from torchrl_has.transforms import SubgoalTransition
 
@@ -187,6 +188,13 @@ class HIROAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
         action_spec: the env's action box.
         indices: the subgoal coordinates of the state.
         hidden, tau: network sizes and the soft target rate (shared with HAS).
+        fast_losses: both levels' TD3 losses through
+            :class:`~torchrl_has.objectives.fast.FastTD3Loss`, their targets through
+            :class:`~torchrl_has.objectives.fast.ForeachSoftUpdate`, and the off-policy
+            correction's candidates through the low actor in blocks of rows (the same
+            losses, gradients, targets and choices, bit for bit; tested); ``False``:
+            TorchRL's ``TD3Loss`` and ``SoftUpdate`` and one pass over all candidates
+            (the reference path).
 
     Example:
         >>> from torchrl.data import Bounded
@@ -197,7 +205,7 @@ class HIROAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
     """
 
     def __init__(self, config: HIROConfig, *, obs_dim: int, state_dim: int, action_spec: Bounded,
-                 indices, hidden=(256, 256), tau: float = 0.005) -> None:
+                 indices, hidden=(256, 256), tau: float = 0.005, fast_losses: bool = True) -> None:
         super().__init__()
         config.validate()
         self.config = config
@@ -242,8 +250,13 @@ class HIROAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
                              proposal_box)
         self.high_loss.set_keys(action=_keys.SUBGOAL_PROPOSAL)
         self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
-        self.target_updaters = {name: SoftUpdate(loss, tau=tau)
+        updater = ForeachSoftUpdate if fast_losses else SoftUpdate
+        self.target_updaters = {name: updater(loss, tau=tau)
                                 for name, loss in (("low", self.low_loss), ("high", self.high_loss))}
+        # the loss modules stay the reference (and what checkpoints and optimisers hold)
+        self._loss_paths = {name: FastTD3Loss(loss) if fast_losses else loss
+                            for name, loss in (("low", self.low_loss), ("high", self.high_loss))}
+        self._correction_rows = CORRECTION_ROWS if fast_losses else None
 
         def adam(params, lr, decay=0.0):
             return torch.optim.Adam(list(params), lr=lr, weight_decay=decay)
@@ -297,8 +310,8 @@ class HIROAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
         return {"low": low, "high": high}
 
     # --- the learners ---------------------------------------------------------------------
-    def _td3_step(self, name: str, loss, batch: TensorDictBase, extra: torch.Tensor | None = None) -> dict:
-        out = loss(batch)
+    def _td3_step(self, name: str, batch: TensorDictBase, extra: torch.Tensor | None = None) -> dict:
+        out = self._loss_paths[name](batch)
         actor_loss = out["loss_actor"] if extra is None else out["loss_actor"] + extra
         # one backward for both: the actor's loss reads detached views of the critic's
         # parameters, which the critic's step would change in place before it ran
@@ -311,7 +324,7 @@ class HIROAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
         """One TD3 step of the low level on -||s + g - s'||."""
         self.state_norm(batch)
         self.subgoal_norm(batch)
-        metrics = self._td3_step("low", self.low_loss, batch)
+        metrics = self._td3_step("low", batch)
         metrics["subgoal_reward"] = batch.get(("next", _keys.SUBGOAL_REWARD)).mean().item()
         return metrics
 
@@ -321,7 +334,7 @@ class HIROAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
         metrics: dict[str, float] = {}
         if self.config.correction:
             proposal, chosen = correct_subgoals(batch, self.low_actor, self.state_norm, self.indices, self.scale,
-                                                self.config.candidates)
+                                                self.config.candidates, rows=self._correction_rows)
             batch.set(_keys.SUBGOAL_PROPOSAL, proposal)
             metrics["relabelled"] = (chosen != 0).float().mean().item()
         self.obs_norm(batch)
@@ -331,7 +344,7 @@ class HIROAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
             penalty = self.adjacency_penalty(batch.get(_keys.SEGMENT_STATES)[:, 0], subgoal * self.scale)
             metrics["adjacency_penalty"] = penalty.item()
             penalty = self.config.adjacency_lambda * penalty
-        metrics.update(self._td3_step("high", self.high_loss, batch, penalty))
+        metrics.update(self._td3_step("high", batch, penalty))
         return metrics
 
     def train_adjacency(self) -> dict[str, float]:
