@@ -51,10 +51,11 @@ def make_trainer(case: str, args, on_batch) -> tuple[Trainer, dict, int]:
     return Trainer(cfg, log_metrics=log, on_batch=on_batch), timing, frames
 
 
-def interleaved_loops(algorithms: list[str], args) -> dict[str, tuple[float, dict]]:
+def interleaved_loops(algorithms: list[str], args, make=make_trainer) -> dict[str, tuple[float, dict]]:
     """Runs the trainers batch by batch in turn (one thread each, one running at a time),
     so that both see the same machine: this VM's speed drifts by up to 2x over seconds.
-    Each trainer times its own batches only."""
+    Each trainer times its own batches only. ``make(case, args, on_batch)`` builds a case's
+    (trainer, timing, timed frames), as :func:`make_trainer`."""
     turn, done = [0], [False] * len(algorithms)
     cond = threading.Condition()
 
@@ -66,7 +67,7 @@ def interleaved_loops(algorithms: list[str], args) -> dict[str, tuple[float, dic
                 cond.wait_for(lambda: turn[0] == me or all(done[i] for i in range(len(done)) if i != me))
         return on_batch
 
-    trainers = [make_trainer(a, args, handover(i)) for i, a in enumerate(algorithms)]
+    trainers = [make(a, args, handover(i)) for i, a in enumerate(algorithms)]
     results: dict[int, dict] = {}
     threads_per_op = torch.get_num_threads()
 
