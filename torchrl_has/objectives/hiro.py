@@ -64,6 +64,9 @@ def subgoal_log_likelihood(
 #: on the defaults, 26 MiB per layer) spent most of its time allocating and faulting in
 #: fresh memory on this CPU
 CORRECTION_ROWS = 2048
+# a product of fewer than 4 rows rounds differently from the one-pass product here (MKL
+# takes another kernel; measured), so no block has fewer, unless the whole batch has
+_MIN_ROWS = 4
 
 
 @torch.no_grad()
@@ -152,11 +155,6 @@ def _blocked_actions(low_actor: TensorDictModuleBase, normalize_state: TensorDic
         param[i:j] = h
     param = param.reshape(b, k, c, -1)
     return squash(TensorDict({squash.in_keys[0]: param}, [b, k, c])).get(squash.out_keys[0])
-
-
-# a product of fewer than 4 rows rounds differently from the one-pass product here (MKL
-# takes another kernel; measured), so no block has fewer, unless the whole batch has
-_MIN_ROWS = 4
 
 
 def _blocks(total: int, rows: int) -> list[tuple[int, int]]:
