@@ -68,7 +68,6 @@ scheduler:
   beta_temperature: 1.0     # tau of Eq. 4: beta = sigmoid((Q+ - Q-) / tau)
   beta_scale: q_gap         # q_gap (gap / running mean |gap|: scale-free) | none (the paper's Eq. 4 at tau 1)
   xi: 0.01                  # HAS-CO termination margin
-  max_option_length: null   # an integer L >= k: switch where o- has run L steps (null: no cap, the paper)
   cut_segments: drop        # the last segment when the time limit is no multiple of k (50 at k=3: 2
                             # steps): drop (not stored) | keep (a high-level transition, the paper)
 

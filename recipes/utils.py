@@ -15,6 +15,7 @@ from torchrl_has.agents.adinfo import AdInfoConfig
 from torchrl_has.provenance import differing_settings, provenance
 from torchrl_has.settings import ConfigError, describe, matches
 from torchrl_has.train import HERConfig, TrainConfig
+from torchrl_has.train.config import drop_retired
 
 
 # recipe key -> TrainConfig field ("agent.", "her.", "hiro.", "moc." and "adinfo." for the nested settings): the one
@@ -55,7 +56,6 @@ KEYS = {
     "scheduler.beta_temperature": "agent.beta_temperature",
     "scheduler.beta_scale": "agent.beta_scale",
     "scheduler.xi": "agent.xi",
-    "scheduler.max_option_length": "agent.max_option_length",
     "scheduler.cut_segments": "agent.cut_segments",
     "eval.switch": "agent.eval_switch",
     "discriminator.input": "agent.discriminator_input",
@@ -163,6 +163,9 @@ def make_train_config(cfg: DictConfig) -> TrainConfig:
         ConfigError: naming the recipe key (``optim.lr``), the value and the type or range
             expected.
     """
+    # a retired setting at the value the code now has (a run recorded before it went) is
+    # dropped; at any other value it is refused by name
+    cfg = OmegaConf.create(drop_retired(OmegaConf.to_container(cfg)))
     known = set(KEYS) | set(RECIPE_KEYS)
     for key in _leaf_keys(cfg):
         if key not in known and key.split(".")[0] not in ("defaults", "hydra"):  # e.g. a "+key=value" typo: it would be ignored silently

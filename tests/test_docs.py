@@ -11,6 +11,7 @@ import yaml
 
 from torchrl_has.agents.has import HASConfig
 from torchrl_has.train import TrainConfig
+from torchrl_has.train.config import RETIRED
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -133,7 +134,9 @@ def config_keys() -> set[str]:
     return keys
 
 
-def bad_overrides(command: str, keys: set[str]) -> list[str]:
+def bad_overrides(command: str, keys: set[str], text: str = "") -> list[str]:
+    """The override keys of ``command`` that are no setting; a retired one passes where
+    ``text`` (the document citing it) names the commit it was retired after."""
     recipe, tokens = RECIPE.match(command).group(1), command.split()[1:]
     if recipe not in ("recipes/train.py", "recipes/sweep.py"):
         return []
@@ -145,6 +148,8 @@ def bad_overrides(command: str, keys: set[str]) -> list[str]:
             continue
         key = m.group(1)
         if key == "variant" or key.startswith("hydra.") or key in keys:
+            continue
+        if key in RETIRED and f"retired after commit {RETIRED[key].last_commit}" in " ".join(text.split()):
             continue
         bad.append(f"{key} in: {command}")
     return bad
@@ -174,11 +179,11 @@ def test_every_results_folder_says_how_it_was_made():
 
 def test_cited_commands_name_recipes_and_settings_that_exist():
     keys = config_keys()
-    cited = [c for path in DOCS + FOLDER_READMES for c in commands(path.read_text())]
+    cited = [(c, path.read_text()) for path in DOCS + FOLDER_READMES for c in commands(path.read_text())]
     assert len(cited) > 20  # the parser finds the record's commands
-    missing = sorted({r for r in (RECIPE.match(c).group(1) for c in cited) if not (ROOT / r).exists()})
+    missing = sorted({r for r in (RECIPE.match(c).group(1) for c, _ in cited) if not (ROOT / r).exists()})
     assert not missing, missing
-    bad = [b for c in cited for b in bad_overrides(c, keys)]
+    bad = [b for c, text in cited for b in bad_overrides(c, keys, text)]
     assert not bad, "\n".join(bad)
 
 
@@ -190,5 +195,9 @@ def test_the_checks_catch_what_they_are_for(tmp_path):
     keys = config_keys()
     (cmd,) = commands(doc.read_text())
     assert bad_overrides(cmd, keys) == [f"scheduler.kk in: {cmd}"]
+    retired = next(iter(RETIRED))
+    cmd = f"recipes/train.py {retired}=1"
+    assert bad_overrides(cmd, keys) == [f"{retired} in: {cmd}"]
+    assert bad_overrides(cmd, keys, f"retired after commit {RETIRED[retired].last_commit}") == []
     assert slug("Fig. 4: HAS against the baselines") == "fig-4-has-against-the-baselines"
     assert slug("The library's own decisions") == "the-librarys-own-decisions"

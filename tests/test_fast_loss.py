@@ -42,8 +42,7 @@ def _batch() -> TensorDict:
                  _keys.INTRINSIC_REWARD: torch.randn(B, 1, generator=g),
                  _keys.OPTION_END: torch.rand(B, 1, generator=g) < 0.3,
                  _keys.TERMINATED: torch.rand(B, 1, generator=g) < 0.3,
-                 _keys.DONE: torch.rand(B, 1, generator=g) < 0.3,
-                 _keys.OPTION_LENGTH: torch.randint(1, 10, (B, 1), generator=g)},
+                 _keys.DONE: torch.rand(B, 1, generator=g) < 0.3},
     }, [B])
 
 
@@ -59,7 +58,7 @@ def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
 
 
 @pytest.mark.parametrize("level", ["low", "high"])
-@pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap", "anchored", "capped",
+@pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap", "anchored",
                                   "target_incentive"])
 def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
@@ -69,13 +68,11 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # "default": the library's defaults (goal-free skills in a halved box, the scale-free
     # switch); "unit_box": the low level acts in the whole [-1, 1] box (no affine map);
     # "anchored": both critics read the option's displacement, the high level's set to 0
-    # where it scores a new option; "capped": the option-length cap forces beta = 1 in the
-    # target where o_t has run 6 steps at s'; "target_incentive": the target's beta shifted by
+    # where it scores a new option; "target_incentive": the target's beta shifted by
     # the acting incentive (+0.3 at t = 0)
     config = {"bounds": dict(low_level_action_scale=1.0), "unit_box": dict(low_level_action_scale=1.0),
               "saturated": dict(low_level_action_scale=1.0), "q_gap": dict(beta_scale="q_gap"),
               "anchored": dict(discriminator_input="displacement"),
-              "capped": dict(max_option_length=6),
               "target_incentive": dict(incentive_in_target=True, incentive_sign=1, eta=0.3)}.get(case, {})
     agent = _agent(-2.0, 0.5, **config) if case == "bounds" else _agent(**config)
     loss = getattr(agent, f"{level}_loss")

@@ -648,25 +648,3 @@ def test_the_incentive_in_the_target_shifts_beta_as_the_acting_switch(incentive)
     plain = make_loss().next_state_value(td)
     assert (plain - v).abs().max() > 1e-2  # the shift changes the target
 
-
-def test_the_option_length_cap_forces_the_switch_in_the_target():
-    td = make_batch()
-    lengths = torch.tensor([3, 6, 9, 2, 6, 12]).unsqueeze(-1)
-    td["next", "option_length"] = lengths
-    capped = make_loss(max_option_length=6)
-    torch.manual_seed(11)
-    v = capped.next_state_value(td)
-    torch.manual_seed(11)
-    o_plus, logp = sample_tanh_normal(capped.actor_network, td["next", "observation_norm"])
-    s1 = td["next", "observation_norm"]
-    q_plus = q_min(W_TG, B_TG, s1, o_plus)
-    q_prev = q_min(W_TG, B_TG, s1, td["option"])
-    beta = torch.sigmoid((q_plus - q_prev) / TAU)
-    beta = torch.where(lengths >= 6, 1.0, beta)
-    torch.testing.assert_close(v, (1 - beta) * q_prev + beta * (q_plus - ALPHA * logp), atol=1e-5, rtol=1e-5)
-    plain = make_loss()
-    torch.manual_seed(11)
-    uncapped = plain.next_state_value(td)
-    short = (lengths < 6).squeeze(-1)
-    torch.testing.assert_close(uncapped[short], v[short])
-    assert (uncapped[~short] - v[~short]).abs().max() > 1e-3

@@ -183,9 +183,3 @@ def test_set_keys_renames_state():
     with pytest.raises(ValueError, match="not a key"):
         OptionScheduler(2, 2).set_keys(bogus="x")
 
-
-def test_the_option_length_cap_bounds_every_option_run():
-    td = _has_rollout(k=3, steps=90, max_option_length=6, eta=0.0)
-    assert td["next", "option_length"].max() <= 6
-    long_run = (td["option_length"] >= 6) & td["is_decision"] & ~td["is_init"]
-    assert long_run.any() and td["switch"][long_run].all()

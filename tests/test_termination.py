@@ -647,31 +647,7 @@ def test_greedy_evaluation_switch_is_beta_above_one_half():
         HASTermination(critic=linear_critic(GAP_CRITIC_W), eval_switch="max", total_steps=100)
 
 
-def test_the_option_length_cap_forces_a_switch_where_o_minus_ran_long_enough():
-    import torch
-    from tensordict import TensorDict
-
-    from torchrl_has.modules.intra_option import make_critic as _critic
-    from torchrl_has.modules.termination import HASTermination as _Term
-
-    torch.manual_seed(0)
-    term = _Term("adaptive", critic=_critic(4, 3, input_key="option"), total_steps=1000, eta=0.0,
-                 max_option_length=6)
-    n = 400
-    td = TensorDict({
-        "observation_norm": torch.randn(n, 4), "option_estimate": torch.rand(n, 3),
-        "prev_option": torch.rand(n, 3), "is_decision": torch.ones(n, 1, dtype=torch.bool),
-        "is_init": torch.zeros(n, 1, dtype=torch.bool),
-        "option_length": torch.tensor([3, 6, 9, 5]).repeat(n // 4).unsqueeze(-1)}, [n])
-    out = term(td)
-    long_enough = (td["option_length"] >= 6).squeeze(-1)
-    assert (out["beta"][long_enough] == 1).all() and out["switch"][long_enough].all()
-    assert (out["beta"][~long_enough] < 1).all() and not out["switch"][~long_enough].all()
-    assert "option_length" in term.in_keys
-    assert "option_length" not in _Term("adaptive", critic=_critic(4, 3, input_key="option")).in_keys
-
-
-def test_beta_eta_is_eq4_clamped_with_the_incentive_and_forced_to_one():
+def test_beta_eta_is_eq4_clamped_with_the_incentive():
     from torchrl_has.modules import beta_eta
 
     q_plus, q_prev = torch.tensor([1.0, 0.0, -2.0]), torch.tensor([0.0, 0.0, 0.0])
@@ -679,8 +655,6 @@ def test_beta_eta_is_eq4_clamped_with_the_incentive_and_forced_to_one():
     assert torch.equal(beta_eta(q_plus, q_prev, 2.0), beta)
     assert torch.equal(beta_eta(q_plus, q_prev, 2.0, incentive=0.6), (beta + 0.6).clamp(0, 1))
     assert torch.equal(beta_eta(q_plus, q_prev, 2.0, incentive=-0.6), (beta - 0.6).clamp(0, 1))
-    forced = torch.tensor([False, False, True])
-    assert beta_eta(q_plus, q_prev, 2.0, forced=forced).tolist() == [*beta[:2].tolist(), 1.0]
 
 
 def test_each_equation_has_one_implementation():

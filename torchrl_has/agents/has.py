@@ -99,10 +99,6 @@ class HASConfig:
         eval_switch: ``"sample"``: evaluation switches with probability beta;
             ``"greedy"``: iff beta > 0.5.
         xi: HAS-CO's termination margin.
-        max_option_length: ``None`` (the paper): an option may be kept for any number of
-            decisions; an integer L >= k: the adaptive switch is forced at a decision where
-            o- has run L steps or more (and the Eq. 6 target takes beta = 1 there), so no
-            option runs much past the lengths its skill was trained on.
         cut_segments: ``"drop"``: the last segment of an episode whose time limit is not
             a multiple of k (Fetch's 50 at k = 3: 2 steps) is not stored as a high-level
             transition; ``"keep"`` (the paper, read literally): it is one, bootstrapped at
@@ -160,7 +156,6 @@ class HASConfig:
     beta_scale: str = "q_gap"
     eval_switch: str = "sample"
     xi: float = 0.01
-    max_option_length: int | None = None
     cut_segments: str = "drop"
     discriminator_input: str = "displacement"
     discriminator_learn_std: bool = True
@@ -216,8 +211,6 @@ class HASConfig:
                               "one of the other forms with discrete=True: the value of a kept "
                               "anchored option needs a critic of (s, o, displacement), which "
                               "HAS-CO's Q(s, .) is not", related=("discrete",))
-        if self.max_option_length is not None:
-            check_positive_int("max_option_length", self.max_option_length, minimum=self.k)
         check_choice("cut_segments", self.cut_segments, CUT_SEGMENTS)
         if self.low_level_alpha is not None:
             check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
@@ -330,7 +323,6 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             total_steps=config.total_steps,
             temperature=config.beta_temperature,
             eval_switch=config.eval_switch,
-            max_option_length=config.max_option_length,
         )
         self.termination_loss = None
         if config.discrete:
@@ -360,7 +352,6 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                 context_key=context[0] if context else None,
                 # static scheduling never keeps an option at a decision: its V(s') is o+'s
                 keeps_options=config.termination == "adaptive",
-                max_option_length=config.max_option_length,
                 temperature=config.beta_temperature,
                 gap_scale=(
                     GapScale() if config.beta_scale == "q_gap" and config.termination == "adaptive" else None
@@ -510,8 +501,6 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         high = list(self.high_loss.in_keys)
         if self.displacement is not None:
             high += [*self.displacement.in_keys, ("next", _keys.STATE)]
-        if getattr(self.high_loss, "max_option_length", None) is not None:
-            high.append(("next", _keys.OPTION_LENGTH))  # where the cap forces a switch at s'
         if self.termination_loss is not None:
             high += self.termination_loss.in_keys
         high = list(dict.fromkeys([*raw_inputs(self.obs_norm), *high]))

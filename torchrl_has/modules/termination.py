@@ -77,16 +77,14 @@ def beta_eta(
     q_previous: torch.Tensor,
     temperature: torch.Tensor | float = 1.0,
     incentive: float | None = None,
-    forced: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The switch probability of Eq. 4 with the incentive of Eq. 8:
-    beta_eta = clamp(beta + sigma * incentive, 0, 1), and 1 where ``forced``.
+    beta_eta = clamp(beta + sigma * incentive, 0, 1).
 
     Args:
         temperature: tau (times the gap scale: :func:`gap_scaled_temperature`).
         incentive: the signed incentive sigma 1[t < T l] (1 - t/(T l)) eta now (``None``:
             beta of Eq. 4 alone).
-        forced: where a switch is forced whatever beta says (the option-length cap).
 
     Example:
         >>> beta_eta(torch.tensor([0.0]), torch.tensor([0.0]), incentive=0.7).item()
@@ -95,8 +93,6 @@ def beta_eta(
     beta = switch_probability(q_estimate, q_previous, temperature)
     if incentive is not None:
         beta = (beta + incentive).clamp(0.0, 1.0)
-    if forced is not None:
-        beta = torch.where(forced.reshape(beta.shape), 1.0, beta)
     return beta
 
 
@@ -198,9 +194,6 @@ class HASTermination(TensorDictModuleBase):
             Q(s, o+) is scored with it at 0, Q(s, o-) with ``prev_context_key``'s value,
             how far o- has gone were it kept. :meth:`from_loss` takes the loss's.
         prev_context_key: where the acting tensordict holds that value for o-.
-        max_option_length: ``None``: no cap; an integer L: ``"adaptive"`` switches for
-            sure at a decision where o- has run L steps or more (the scheduler's
-            ``option_length``), in training and evaluation.
 
     The global env-step count t is a buffer (``training_step``), set by the training loop
     with :meth:`set_training_step`; being a buffer, collectors' weight syncing carries it.
@@ -232,7 +225,6 @@ class HASTermination(TensorDictModuleBase):
         critic_option: NestedKey = _keys.OPTION  # the option key the critic reads
         state_action_value: NestedKey = "state_action_value"
         prev_context: NestedKey = _keys.PREV_OPTION_DISPLACEMENT_NORM
-        option_length: NestedKey = _keys.OPTION_LENGTH
 
     def __init__(
         self,
@@ -250,11 +242,8 @@ class HASTermination(TensorDictModuleBase):
         eval_switch: str = "sample",
         context_key: NestedKey | None = None,
         prev_context_key: NestedKey = _keys.PREV_OPTION_DISPLACEMENT_NORM,
-        max_option_length: int | None = None,
     ) -> None:
         super().__init__()
-        if max_option_length is not None:
-            check_positive_int("max_option_length", max_option_length)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if not 0.0 <= eta <= 1.0:
@@ -291,7 +280,6 @@ class HASTermination(TensorDictModuleBase):
             self.critic_params = None
         self.termination_network = termination_network
         self.context_key = context_key
-        self.max_option_length = None if max_option_length is None else int(max_option_length)
         if context_key is not None and (critic is None or context_key not in critic.in_keys):
             raise ValueError(f"context_key {context_key!r} must be an input of the critic")
         self.tensor_keys = self._AcceptedKeys()
@@ -319,8 +307,6 @@ class HASTermination(TensorDictModuleBase):
         self.in_keys = [k.observation, k.option_estimate, k.prev_option, k.is_decision, k.is_init]
         if self.context_key is not None:
             self.in_keys.append(k.prev_context)
-        if self.max_option_length is not None and self.mode == "adaptive":
-            self.in_keys.append(k.option_length)
         self.out_keys = [k.option, k.switch, k.beta]
 
     def set_keys(self, **kwargs: NestedKey) -> HASTermination:
@@ -408,12 +394,8 @@ class HASTermination(TensorDictModuleBase):
                         context = torch.stack([torch.zeros_like(kept), kept])
                     # Q(s, o+) and Q(s, o-) in one pass over both heads
                     q = self.q_value(torch.stack([obs, obs]), torch.stack([estimate, prev]), context)
-                    # o- has run long enough: a new option, whatever beta says
-                    forced = (None if self.max_option_length is None
-                              else tensordict.get(k.option_length) >= self.max_option_length)
                     beta = beta_eta(q[0], q[1], self.beta_temperature(),
-                                    incentive=self.incentive() if not evaluating and self.eta > 0 else None,
-                                    forced=forced)
+                                    incentive=self.incentive() if not evaluating and self.eta > 0 else None)
             else:
                 beta = self.termination_network(tensordict.get(k.observation), prev)
             # the probability this step switched with: 1 at an episode's start, beta at

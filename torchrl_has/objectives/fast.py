@@ -159,7 +159,7 @@ class FastSACLoss:
                 x_prev = self._critic_input(td, nxt, td.get(self.action_key))
                 q = stacked_mlp(target_layers, torch.cat([x_plus, x_prev], 0)).min(0)[0]
                 q_plus, q_prev = q.chunk(2, 0)
-                beta = loss.target_switch_probability(q_plus, q_prev, loss.forced_switch(td))
+                beta = loss.target_switch_probability(q_plus, q_prev)
                 next_value = extended_state_value(q_plus, q_prev, beta, next_log_prob, alpha)
             else:
                 q = stacked_mlp(target_layers, self._critic_input(td, nxt, next_action))

@@ -72,8 +72,6 @@ class HighLevelSACLoss(SACLoss):
         keeps_options: ``False`` where the acting termination switches at every decision
             (static scheduling, ``termination="always"``): beta is then 1 at s', and
             V(s') = E[Q'(s', o+) - alpha log pi_O(o+|s')], the value of the policy that acts.
-        max_option_length: the acting termination's cap (``None``: none): where o_t has
-            run that many steps at s' (``("next", "option_length")``), beta is 1 there.
         target_incentive: ``None`` (the first reading, ``docs/DESIGN.md``): the target's beta has no
             incentive. A callable returning the signed incentive now (e.g.
             :meth:`~torchrl_has.modules.HASTermination.incentive`): the target's beta is
@@ -121,7 +119,6 @@ class HighLevelSACLoss(SACLoss):
         gap_scale: GapScale | None = None,
         context_key: NestedKey | None = None,
         keeps_options: bool = True,
-        max_option_length: int | None = None,
         target_incentive: Callable[[], float] | None = None,
         **kwargs,
     ):
@@ -141,7 +138,6 @@ class HighLevelSACLoss(SACLoss):
         self.gap_scale = gap_scale
         self.context_key = context_key
         self.keeps_options = bool(keeps_options)
-        self.max_option_length = max_option_length
         self.target_incentive = target_incentive
         # SACLoss takes the action key from the actor's sample key (o+); the critic is
         # trained on, and the actor loss evaluates it under, the activated option's key.
@@ -167,7 +163,7 @@ class HighLevelSACLoss(SACLoss):
             q_in.set(keys.action, tensordict.get(keys.action))
             q_prev = call_heads(self.qvalue_network, self.target_qvalue_network_params, q_in)
             q_prev = q_prev.get(keys.state_action_value).min(0)[0]
-            beta = self.target_switch_probability(q_plus, q_prev, self.forced_switch(tensordict))
+            beta = self.target_switch_probability(q_plus, q_prev)
             return extended_state_value(q_plus, q_prev, beta, log_prob.reshape(q_plus.shape), self._alpha)
 
     def _fresh(self, td: TensorDictBase) -> TensorDictBase:
@@ -182,25 +178,17 @@ class HighLevelSACLoss(SACLoss):
             tensordict = self._fresh(tensordict.copy())
         return super().actor_loss(tensordict)
 
-    def forced_switch(self, tensordict: TensorDictBase) -> torch.Tensor | None:
-        """Where the cap forces a new option at s' (``None`` without a cap)."""
-        if self.max_option_length is None:
-            return None
-        return tensordict.get(("next", _keys.OPTION_LENGTH)) >= self.max_option_length
-
-    def target_switch_probability(
-        self, q_plus: torch.Tensor, q_prev: torch.Tensor, forced: torch.Tensor | None = None
-    ) -> torch.Tensor:
+    def target_switch_probability(self, q_plus: torch.Tensor, q_prev: torch.Tensor) -> torch.Tensor:
         """beta of Eq. 4 in the target (no incentive unless ``target_incentive``); a gap
         scale first takes these gaps. 1 where the acting policy never keeps an option
-        (``keeps_options=False``) and where ``forced`` (the option-length cap)."""
+        (``keeps_options=False``)."""
         if not self.keeps_options:
             return torch.ones_like(q_plus)
         if self.gap_scale is not None:
             self.gap_scale.update(q_plus - q_prev)
         incentive = None if self.target_incentive is None else self.target_incentive()
         return beta_eta(q_plus, q_prev, gap_scaled_temperature(self.temperature, self.gap_scale),
-                        incentive=incentive, forced=forced)
+                        incentive=incentive)
 
     def _compute_target_v2(self, tensordict: TensorDictBase) -> torch.Tensor:
         """y = R_t + gamma_H (1 - terminated) V(s_{t+k})  (Eqs. 2 and 6)."""

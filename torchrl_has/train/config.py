@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from torchrl.data.replay_buffers.her import HindsightStrategy
 
@@ -19,6 +21,67 @@ from torchrl_has.settings import ConfigError, check_choice, check_range, check_t
 # the evaluation env's seed is the run's plus this
 EVAL_SEED_OFFSET = 10_000
 HER_STRATEGIES = tuple(s.value for s in HindsightStrategy)
+
+
+@dataclass(frozen=True)
+class Retired:
+    """A setting removed because it only recorded an experiment (``docs/USAGE.md``,
+    "Retired settings").
+
+    Attributes:
+        field: its field in the configs of checkpoints written before (``agent.lr`` form).
+        value: the value that behaves as the code does without it (a run recorded with
+            it still resumes).
+        last_commit: the last commit that has the setting (its code runs the others).
+        reason: why it went, in a few words.
+    """
+
+    field: str
+    value: Any
+    last_commit: str
+    reason: str
+
+    def error(self, key: str, value) -> ConfigError:
+        return ConfigError(key, value, f"absent or {yaml_value(self.value)}: it was retired after commit "
+                           f"{self.last_commit} ({self.reason}); the code of that commit runs it")
+
+
+def yaml_value(value) -> str:
+    """``value`` as the recipe's config writes it (null, true, a string in quotes)."""
+    if value is None:
+        return "null"
+    return str(value).lower() if isinstance(value, bool) else repr(value)
+
+
+#: recipe key -> the setting retired under it
+RETIRED: dict[str, Retired] = {
+    "scheduler.max_option_length": Retired(
+        "agent.max_option_length", None, "a82926a",
+        "the option-length cap did not change FetchReach"),
+}
+
+
+def drop_retired(values: dict, names: dict[str, str] | None = None) -> dict:
+    """``values`` (a nested dict of settings) without the retired ones, which must hold
+    the value that behaves as the code does now.
+
+    Args:
+        names: read the retired settings under these paths instead of their recipe keys
+            (``{recipe key: path}``).
+
+    Raises:
+        ConfigError: a retired setting set to anything else, named by its recipe key.
+    """
+    for key, retired in RETIRED.items():
+        *parents, leaf = (names or {}).get(key, key).split(".")
+        node = values
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict) and leaf in node:
+            if node[leaf] != retired.value:
+                raise retired.error(key, node[leaf])
+            del node[leaf]
+    return values
 
 
 @dataclass
@@ -242,8 +305,13 @@ class TrainConfig:
 
 
 def config_from_dict(d: dict) -> TrainConfig:
-    """The :class:`TrainConfig` of a checkpoint's ``config`` (``dataclasses.asdict`` of one)."""
-    d = dict(d)
+    """The :class:`TrainConfig` of a checkpoint's ``config`` (``dataclasses.asdict`` of one).
+
+    Raises:
+        ConfigError: it sets a retired setting (:data:`RETIRED`) to anything but the value
+            that behaves as the code does now.
+    """
+    d = drop_retired(copy.deepcopy(d), {key: r.field for key, r in RETIRED.items()})
     agent = dict(d.pop("agent"))
     agent["hidden"] = tuple(agent["hidden"])
     her = HERConfig(**d.pop("her", {}))
