@@ -82,7 +82,6 @@ discriminator:
   input: displacement       # displacement (s' - s at the option's start: anchored skills)
                             # | state_difference (s' - s) | state (s') | state_action (s', a)
   learn_std: true
-  homogeneous: false        # true: a bias-free mean on the scaled s' - s, so the option 0 means no motion
 
 her:                        # hindsight goal relabelling; off for the paper's variants
   enabled: false            # flat SAC's buffer, or HAS's high level (the env-reward level)

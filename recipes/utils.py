@@ -60,7 +60,6 @@ KEYS = {
     "eval.switch": "agent.eval_switch",
     "discriminator.input": "agent.discriminator_input",
     "discriminator.learn_std": "agent.discriminator_learn_std",
-    "discriminator.homogeneous": "agent.discriminator_homogeneous",
     "low_level.input": "agent.low_level_input",
     "low_level.action_scale": "agent.low_level_action_scale",
     "low_level.alpha": "agent.low_level_alpha",

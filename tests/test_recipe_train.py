@@ -110,7 +110,7 @@ def test_a_run_from_before_newer_settings_resumes(stopped_run, tmp_path):
     subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
     config = work / ".hydra" / "config.yaml"
     saved = yaml.safe_load(config.read_text())
-    for group, key in (("collector", "kind"), ("collector", "workers"), ("discriminator", "homogeneous")):
+    for group, key in (("collector", "kind"), ("collector", "workers"), ("low_level", "skills")):
         del saved[group][key]
     config.write_text(yaml.safe_dump(saved))
     frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]

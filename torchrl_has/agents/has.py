@@ -110,9 +110,6 @@ class HASConfig:
             then also read the state's displacement since the option started, so that
             their reward is Markov, and the scheduler carries the option's origin).
         discriminator_learn_std: learn the discriminator's diagonal std.
-        discriminator_homogeneous: the discriminator's mean is a bias-free network of the
-            scaled state difference, so the option 0 is recognised from no motion and its
-            skill stays still (``discriminator_input="state_difference"`` only).
         low_level_input: what the intra-option policy and its critic see besides the
             option: ``"observation"`` (state and goal) or ``"state"`` (the goal-free
             state, as the discriminator; the low level's reward ignores the goal).
@@ -159,7 +156,6 @@ class HASConfig:
     cut_segments: str = "drop"
     discriminator_input: str = "displacement"
     discriminator_learn_std: bool = True
-    discriminator_homogeneous: bool = False
     low_level_input: str = "state"
     low_level_alpha: float | None = None
     low_level_action_scale: float = 0.5
@@ -200,12 +196,6 @@ class HASConfig:
                               "'learned' with discrete=True: a fixed skill reads a continuous "
                               "option as the action's command", related=("discrete",))
         check_choice("discriminator_input", self.discriminator_input, INPUT_FORMS)
-        if self.discriminator_homogeneous and (self.discriminator_input != "state_difference"
-                                               or self.discrete):
-            raise ConfigError("discriminator_homogeneous", True,
-                              "false unless discriminator_input='state_difference' with "
-                              "continuous options (it makes the option 0 mean s' - s = 0)",
-                              related=("discriminator_input", "discrete"))
         if self.discriminator_input == "displacement" and self.discrete:
             raise ConfigError("discriminator_input", "displacement",
                               "one of the other forms with discrete=True: the value of a kept "
@@ -396,7 +386,6 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             discrete=config.discrete,
             hidden=hidden,
             learn_std=config.discriminator_learn_std,
-            homogeneous=config.discriminator_homogeneous,
         )
         self.intrinsic_reward = IntrinsicReward(self.discriminator)
         self.discriminator_loss = DiscriminatorLoss(self.discriminator)

@@ -12,12 +12,8 @@ from torchrl.modules import MLP
 from torchrl_has.settings import ConfigError
 
 
-def mlp(in_features: int, out_features: int, hidden: Sequence[int], *, bias: bool = True) -> MLP:
-    """ReLU MLP (TorchRL's ``MLP`` defaults to Tanh, which learns slower on Fetch).
-
-    ``bias=False`` drops every bias: the MLP is then positively homogeneous, f(c x) =
-    c f(x) for c >= 0, and f(0) = 0.
-    """
+def mlp(in_features: int, out_features: int, hidden: Sequence[int]) -> MLP:
+    """ReLU MLP (TorchRL's ``MLP`` defaults to Tanh, which learns slower on Fetch)."""
     if in_features < 1 or out_features < 1:
         raise ValueError(
             f"network sizes must be >= 1, got in_features={in_features}, "
@@ -28,8 +24,6 @@ def mlp(in_features: int, out_features: int, hidden: Sequence[int], *, bias: boo
         out_features=out_features,
         num_cells=list(hidden),
         activation_class=nn.ReLU,
-        bias_last_layer=bias,
-        layer_kwargs={"bias": bias},
     )
 
 

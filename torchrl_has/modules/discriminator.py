@@ -11,12 +11,6 @@ HAS-CO). Its input is one of three forms (``docs/DESIGN.md``, "The discriminator
   step (anchored skills: keeping the option holds the place it leads to; see
   :mod:`torchrl_has.modules.displacement`). Needs the scheduler's ``"option_origin"``.
 
-With ``homogeneous=True`` (``"state_difference"`` only) the mean network has no biases and
-its input is scaled, not centred: its pre-tanh mean m satisfies m(c d) = c m(d) for c >= 0
-and m(0) = 0. The option 0 is then recognised from no motion, and the skill that earns
-its reward is to stay still; larger options mean proportionally faster motion along the
-same direction, as an action does for flat SAC.
-
 The input is standardised with running statistics (clipped to +-5): Fetch's state
 dimensions move by 0.001-0.07 under random actions, and unstandardised the discriminator
 stays at the likelihood of an uninformed Gaussian.
@@ -60,8 +54,6 @@ class OptionDiscriminator(TensorDictModuleBase):
         learn_std: learn a state-independent diagonal std (else fixed at ``std``).
         std: the fixed std, or the initial one when learned.
         min_std: floor of a learned std (keeps the log-likelihood bounded).
-        homogeneous: a bias-free mean network on the scaled (uncentred) state difference,
-            so that the option 0 means no motion (``input_form="state_difference"`` only).
 
     Example:
         >>> import torch
@@ -95,7 +87,6 @@ class OptionDiscriminator(TensorDictModuleBase):
         learn_std: bool = True,
         std: float = 0.5,
         min_std: float = 0.05,
-        homogeneous: bool = False,
     ) -> None:
         super().__init__()
         check_positive_int("state_dim", state_dim)
@@ -106,20 +97,14 @@ class OptionDiscriminator(TensorDictModuleBase):
             if action_dim is None:
                 raise ValueError("input_form='state_action' needs action_dim")
             check_positive_int("action_dim", action_dim)
-        if homogeneous and (input_form != "state_difference" or discrete):
-            raise ValueError(
-                "homogeneous=True needs input_form='state_difference' and continuous options "
-                "(it makes the option 0 mean no motion, s' - s = 0)"
-            )
         if not 0 < min_std <= std:
             raise ValueError(f"need 0 < min_std <= std, got min_std={min_std}, std={std}")
         self.input_form = input_form
         self.option_dim = option_dim
         self.discrete = discrete
         in_dim = state_dim + (action_dim if input_form == "state_action" else 0)
-        self.homogeneous = bool(homogeneous)
-        self.input_norm = RunningNorm(in_dim, center=not homogeneous)
-        self.net = mlp(in_dim, option_dim, hidden, bias=not homogeneous)
+        self.input_norm = RunningNorm(in_dim)
+        self.net = mlp(in_dim, option_dim, hidden)
         self.min_log_std = math.log(min_std)
         log_std = torch.full((option_dim,), math.log(std))
         if learn_std:

@@ -58,6 +58,9 @@ RETIRED: dict[str, Retired] = {
     "scheduler.max_option_length": Retired(
         "agent.max_option_length", None, "a82926a",
         "the option-length cap did not change FetchReach"),
+    "discriminator.homogeneous": Retired(
+        "agent.discriminator_homogeneous", False, "a82926a",
+        "a still skill by construction did not separate from the default on FetchReach"),
 }
 
 
