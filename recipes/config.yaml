@@ -47,7 +47,6 @@ optim:
   high_updates_per_frame: 0.25
   discriminator_updates_per_frame: 0.25
   alpha_init: 0.1           # with the -0.1 step reward, SAC's usual 1.0 would swamp the reward
-  alpha_min_high: null      # a floor on the high level's tuned entropy coefficient (null: none)
   target_entropy: null      # flat SAC's entropy target (null: TorchRL's -dim(A))
   gamma_high: 0.99          # per decision
   gamma_low: 0.99           # per env step

@@ -70,7 +70,6 @@ KEYS = {
     "optim.tau": "agent.tau",
     "optim.lr": "agent.lr",
     "optim.alpha_init": "agent.alpha_init",
-    "optim.alpha_min_high": "agent.alpha_min_high",
     "optim.target_entropy": "agent.target_entropy",
     "her.enabled": "her.enabled",
     "her.ratio": "her.ratio",

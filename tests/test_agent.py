@@ -191,12 +191,3 @@ def test_fixed_skills_are_refused_with_discrete_options_or_an_option_beyond_the_
     with pytest.raises(ValueError, match="low_level_skills must be one of"):
         HASConfig(low_level_skills="none").validate()
 
-
-def test_a_floor_on_the_high_levels_alpha_holds_while_its_loss_pushes_it_down():
-    agent = _agent(alpha_min_high=0.05)
-    with torch.no_grad():
-        agent.high_loss.log_alpha.fill_(-10.0)  # what many steps of the alpha loss would reach
-    assert agent.high_loss._alpha.item() == pytest.approx(0.05)
-    assert _agent().high_loss.min_log_alpha is None  # the default: no floor
-    with pytest.raises(ValueError, match="alpha_min_high must be > 0"):
-        HASConfig(alpha_min_high=0.0).validate()

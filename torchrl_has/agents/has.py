@@ -132,9 +132,6 @@ class HASConfig:
         tau: soft target update rate; lr: Adam learning rate of every learner.
         alpha_init: initial entropy coefficient of both SAC levels (0.1: the Fetch reward
             is -0.1 per step, and SAC's usual 1.0 would swamp it for thousands of updates).
-        alpha_min_high: ``None``: the high level's tuned entropy coefficient may fall to
-            any value; a number: a floor on it (TorchRL's ``min_alpha``), so the option
-            policy keeps exploring where the reward has not been found.
         target_entropy: flat SAC's entropy target (``None``: TorchRL's ``-dim(A)``); a
             higher one keeps its tuned coefficient, and its exploration, up for longer.
             HAS's learners keep TorchRL's default.
@@ -166,7 +163,6 @@ class HASConfig:
     tau: float = 0.005
     lr: float = 3e-4
     alpha_init: float = 0.1
-    alpha_min_high: float | None = None
     target_entropy: float | None = None
     total_steps: int = 100_000
 
@@ -204,8 +200,6 @@ class HASConfig:
         check_choice("cut_segments", self.cut_segments, CUT_SEGMENTS)
         if self.low_level_alpha is not None:
             check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
-        if self.alpha_min_high is not None:
-            check_range("alpha_min_high", self.alpha_min_high, 0, low_open=True)
         check_range("low_level_action_scale", self.low_level_action_scale, 0, 1, low_open=True)
         check_range("eta", self.eta, 0, 1)
         check_range("ell", self.ell, 0, 1)
@@ -323,7 +317,6 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                 self.termination_network,
                 num_options=n,
                 alpha_init=config.alpha_init,
-                min_alpha=config.alpha_min_high,
             )
             self.termination = HASTermination(
                 config.termination, termination_network=self.termination_network,
@@ -347,7 +340,6 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                     GapScale() if config.beta_scale == "q_gap" and config.termination == "adaptive" else None
                 ),
                 alpha_init=config.alpha_init,
-                min_alpha=config.alpha_min_high,
             )
             self.termination = HASTermination.from_loss(
                 self.high_loss, config.termination, **termination_kwargs

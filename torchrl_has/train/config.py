@@ -61,6 +61,9 @@ RETIRED: dict[str, Retired] = {
     "discriminator.homogeneous": Retired(
         "agent.discriminator_homogeneous", False, "a82926a",
         "a still skill by construction did not separate from the default on FetchReach"),
+    "optim.alpha_min_high": Retired(
+        "agent.alpha_min_high", None, "a82926a",
+        "a floor on the high level's entropy coefficient was level with none on FetchReach"),
 }
 
 
