@@ -13,10 +13,6 @@ defaults:
 seed: 0
 algorithm: has              # has | sac | hiro | moc | adinfo (set by the variant)
 action_repeat: 1            # SACR's k (set by the variant)
-action_repeat_past_end: true  # true: TorchRL's FrameSkipTransform repeats across the episode's end (51 env
-                            # steps on Fetch with k=3); false: stop at the time limit (EpisodeFrameSkip)
-action_repeat_cut: keep     # past_end=false: the last agent step the limit cuts short is stored (keep)
-                            # or not (drop: SACR's counterpart of scheduler.cut_segments=drop)
 resume: null                # a run directory: continue that run from its checkpoint
 
 env:

@@ -25,8 +25,6 @@ KEYS = {
     "seed": "seed",
     "algorithm": "algorithm",
     "action_repeat": "action_repeat",
-    "action_repeat_past_end": "action_repeat_past_end",
-    "action_repeat_cut": "action_repeat_cut",
     "collector.total_frames": "total_frames",
     "collector.frames_per_batch": "frames_per_batch",
     "env.num_envs": "num_envs",

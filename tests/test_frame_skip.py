@@ -1,13 +1,10 @@
-"""EpisodeFrameSkip: an action is repeated only while its episode runs."""
+"""SACR's action repeat: TorchRL's FrameSkipTransform, which repeats an action across its
+episode's end, and the env steps the trainer counts for it."""
 
-import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase, FrameSkipTransform, TransformedEnv
-from torchrl.envs.utils import check_env_specs
-
-from torchrl_has.transforms import EpisodeFrameSkip
 
 
 class Counter(EnvBase):
@@ -53,95 +50,33 @@ def _steps(env, n):
     return out
 
 
-def test_the_repeat_stops_at_each_env_s_end():
-    env = TransformedEnv(Counter([4, 6]), EpisodeFrameSkip(3))
-    first, second = _steps(env, 2)
-    assert first["count"].flatten().tolist() == [3, 3]
-    assert first["repeats"].flatten().tolist() == [3, 3]
-    assert first["reward"].flatten().tolist() == [3.0, 3.0]
-    # env 0 ends after its 4th step: it keeps that step's state, flags and 1 step of reward
-    assert second["count"].flatten().tolist() == [4, 6]
-    assert second["repeats"].flatten().tolist() == [1, 3]
-    assert second["reward"].flatten().tolist() == [1.0, 3.0]
-    assert second["done"].flatten().tolist() == [True, True]
-    assert second["truncated"].flatten().tolist() == [True, True]
-
-
 def test_torchrl_s_frame_skip_runs_past_the_end():
-    """The behaviour EpisodeFrameSkip corrects (action_repeat_past_end=true keeps it)."""
+    """Each env steps its 3 repeats whatever its done flag says (SACR's reading)."""
     _, second = _steps(TransformedEnv(Counter([4, 6]), FrameSkipTransform(3)), 2)
     assert second["count"].flatten().tolist() == [6, 6]
     assert second["reward"].flatten().tolist() == [3.0, 3.0]
 
 
-def test_a_repeat_of_one_is_a_plain_step():
-    (first,) = _steps(TransformedEnv(Counter([4]), EpisodeFrameSkip(1)), 1)
-    assert first["count"].item() == 1 and first["repeats"].item() == 1
-
-
-def test_specs_and_reset():
-    env = TransformedEnv(Counter([4, 6]), EpisodeFrameSkip(3))
-    check_env_specs(env)
-    assert env.reset()["repeats"].flatten().tolist() == [0, 0]
-
-
-@pytest.mark.parametrize("past_end, frames, count", [(True, 51, 51), (False, 50, 50)])
-def test_sacr_on_fetch_runs_the_time_limit_or_one_step_past_it(past_end, frames, count):
+def test_sacr_on_fetch_runs_one_step_past_the_time_limit():
     from torchrl_has.train import TrainConfig, make_train_env
 
-    cfg = TrainConfig(task="FetchReach", algorithm="sac", action_repeat=3, action_repeat_past_end=past_end)
+    cfg = TrainConfig(task="FetchReach", algorithm="sac", action_repeat=3)
     env = make_train_env(cfg, seed=0, num_envs=1)
     td = env.rollout(17, break_when_any_done=False)
     assert td["next", "truncated"].flatten().nonzero().flatten().tolist() == [16]
-    gym_env = env.base_env._env
-    assert gym_env._elapsed_steps == count
-    # TorchRL's transform writes no count; EpisodeFrameSkip's counts the env steps taken
-    assert (("next", "repeats") in td.keys(True)) == (not past_end)
-    if not past_end:
-        assert td["next", "repeats"].sum().item() == frames
+    assert env.base_env._env._elapsed_steps == 51
     env.close()
 
 
-@pytest.mark.parametrize("past_end, counted", [(True, 12), (False, 10)])
-def test_the_trainer_counts_the_env_steps_taken(past_end, counted):
+def test_the_trainer_counts_action_repeat_env_steps_per_agent_step():
     from types import SimpleNamespace
 
     from torchrl_has.train import Trainer, TrainConfig, make_train_env
 
-    # PointMass episodes of 5 env steps: agent steps of 3 + 2 without the repeat past the end
-    cfg = TrainConfig(task="PointMass", algorithm="sac", action_repeat=3, max_episode_steps=5,
-                      action_repeat_past_end=past_end)
+    # PointMass episodes of 5 env steps: agent steps of 3, the repeat running past the end
+    cfg = TrainConfig(task="PointMass", algorithm="sac", action_repeat=3, max_episode_steps=5)
     env = make_train_env(cfg, seed=0, num_envs=1)
     td = env.rollout(4, break_when_any_done=False)
     assert td["next", "done"].flatten().tolist() == [False, True, False, True]
-    assert Trainer._env_steps(SimpleNamespace(cfg=cfg), td) == counted
+    assert Trainer._env_steps(SimpleNamespace(cfg=cfg), td) == 12
     env.close()
-
-
-@pytest.mark.parametrize("cut, stored", [("keep", [0, 1, 2, 3]), ("drop", [0, 2])])
-def test_sacr_stores_or_drops_the_step_the_limit_cuts_short(cut, stored):
-    from torchrl_has.train import TrainConfig, make_agent, make_train_env
-
-    # 5-step episodes at k = 3: every second agent step takes 2 env steps, truncated
-    cfg = TrainConfig(task="PointMass", algorithm="sac", action_repeat=3, max_episode_steps=5,
-                      action_repeat_past_end=False, action_repeat_cut=cut)
-    env = make_train_env(cfg, seed=0, num_envs=1)
-    td = env.rollout(4, break_when_any_done=False)
-    td["row"] = torch.arange(4)
-    rows = make_agent(env, cfg).transitions(td)["sac"]
-    assert rows["row"].tolist() == stored
-    env.close()
-
-
-def test_dropping_a_cut_repeat_needs_the_repeat_stopped_at_the_limit():
-    from torchrl_has.agents.sac import FlatSACAgent, SACConfig
-    from torchrl_has.train import TrainConfig
-
-    with pytest.raises(ValueError, match="action_repeat_cut must be 'keep' unless"):
-        TrainConfig(task="PointMass", algorithm="sac", action_repeat=3, action_repeat_cut="drop").validate()
-    with pytest.raises(ValueError, match="action_repeat_cut must be one of"):
-        TrainConfig(task="PointMass", algorithm="sac", action_repeat_cut="trim").validate()
-    agent = FlatSACAgent(SACConfig(hidden=(8,), action_repeat=3, cut_repeats="drop"), obs_dim=4,
-                         action_spec=Bounded(-1.0, 1.0, shape=(2,)))
-    with pytest.raises(KeyError, match="EpisodeFrameSkip"):
-        agent.transitions(TensorDict({"next": {"terminated": torch.zeros(2, 1, dtype=torch.bool)}}, [2]))

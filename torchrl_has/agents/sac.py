@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
@@ -24,12 +23,7 @@ from torchrl_has.agents.base import AgentDefaultsMixin, Algorithm, OptimizersMix
 from torchrl_has.data.transitions import DEFAULT_EXCLUDE
 from torchrl_has.envs import make_env
 from torchrl_has.modules import ObservationNorm, make_critic
-from torchrl_has.modules._nets import NormalHead, check_positive_int
-from torchrl_has.settings import check_choice
-from torchrl_has.transforms import EpisodeFrameSkip
-from torchrl_has.transforms.frame_skip import REPEATS
-
-CUT_REPEATS = ("keep", "drop")
+from torchrl_has.modules._nets import NormalHead
 
 
 @dataclass
@@ -43,14 +37,8 @@ class SACConfig:
     alpha_init: float = 0.1
     # None: TorchRL's -dim(A)
     target_entropy: float | None = None
-    # SACR: an agent step that the time limit cuts short of action_repeat env steps
-    # (EpisodeFrameSkip's ("next", "repeats")) is stored ("keep") or left out ("drop")
-    action_repeat: int = 1
-    cut_repeats: str = "keep"
 
     def validate(self) -> None:
-        check_positive_int("action_repeat", self.action_repeat)
-        check_choice("cut_repeats", self.cut_repeats, CUT_REPEATS)
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if not 0.0 < self.tau <= 1.0:
@@ -112,16 +100,7 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         """Flat SAC has no schedule; kept for the loop's agent interface."""
 
     def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
-        rows = batch.exclude(*DEFAULT_EXCLUDE).reshape(-1)
-        if self.config.cut_repeats == "drop":
-            repeats = rows.get(("next", REPEATS), None)
-            if repeats is None:
-                raise KeyError("cut_repeats='drop' needs ('next', 'repeats'): repeat the "
-                               "action with EpisodeFrameSkip")
-            # short of the repeat and not ended by the task: cut by the time limit
-            cut = (repeats < self.config.action_repeat) & ~rows.get(("next", _keys.TERMINATED))
-            rows = rows[~cut.reshape(-1)]
-        return {"sac": rows}
+        return {"sac": batch.exclude(*DEFAULT_EXCLUDE).reshape(-1)}
 
     def learners(self) -> dict[str, str]:
         """Learner name -> the buffer it samples from."""
@@ -144,16 +123,14 @@ def _make_env(cfg, *, seed: int, num_envs: int):
     env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
                    max_episode_steps=cfg.max_episode_steps)
     if cfg.action_repeat > 1:
-        skip = FrameSkipTransform if cfg.action_repeat_past_end else EpisodeFrameSkip
-        env.append_transform(skip(cfg.action_repeat))
+        env.append_transform(FrameSkipTransform(cfg.action_repeat))
     return env
 
 
 def _make_agent(cfg, env) -> FlatSACAgent:
     a = cfg.agent
     sac = SACConfig(hidden=tuple(a.hidden), gamma=a.gamma_low, tau=a.tau, lr=a.lr,
-                    alpha_init=a.alpha_init, target_entropy=a.target_entropy,
-                    action_repeat=cfg.action_repeat, cut_repeats=cfg.action_repeat_cut)
+                    alpha_init=a.alpha_init, target_entropy=a.target_entropy)
     return FlatSACAgent(sac, env.observation_spec[_keys.OBSERVATION].shape[-1], env.full_action_spec[_keys.ACTION])
 
 

@@ -11,7 +11,6 @@ from typing import Any
 from torchrl.data.replay_buffers.her import HindsightStrategy
 
 from torchrl_has.agents import ALGORITHMS, AdInfoConfig, HASConfig, HIROConfig, MOCConfig
-from torchrl_has.agents.sac import CUT_REPEATS
 from torchrl_has.collectors import COLLECTOR_KINDS
 from torchrl_has.data import her_ratio
 from torchrl_has.envs import check_reward
@@ -64,6 +63,12 @@ RETIRED: dict[str, Retired] = {
     "optim.alpha_min_high": Retired(
         "agent.alpha_min_high", None, "a82926a",
         "a floor on the high level's entropy coefficient was level with none on FetchReach"),
+    "action_repeat_past_end": Retired(
+        "action_repeat_past_end", True, "a82926a",
+        "stopping SACR's last repeat at the time limit learned FetchReach slower"),
+    "action_repeat_cut": Retired(
+        "action_repeat_cut", "keep", "a82926a",
+        "dropping SACR's cut step stayed below the repeat past the episode's end"),
 }
 
 
@@ -151,16 +156,6 @@ class TrainConfig:
             ``"hiro"`` (HIRO; HRAC with ``hiro.adjacency``), ``"moc"`` (MOC) or
             ``"adinfo"`` (adInfoHRL).
         action_repeat: each flat-SAC action is repeated this many env steps (SACR).
-        action_repeat_past_end: ``True``: TorchRL's ``FrameSkipTransform``, which repeats
-            an action across the episode's end (Fetch's 50-step episode runs 51 env steps
-            with ``action_repeat=3``, and success is read at the 51st). ``False``:
-            :class:`~torchrl_has.transforms.EpisodeFrameSkip`, which stops at the end, so
-            the last action is repeated only as far as the time limit (as HAS's last
-            segment), and the env steps counted are the ones taken.
-        action_repeat_cut: with ``action_repeat_past_end=False``, the last agent step
-            that the time limit cuts short of ``action_repeat`` env steps is stored
-            (``"keep"``) or left out of the replay buffer (``"drop"``: SACR's counterpart
-            of HAS's ``cut_segments="drop"``).
         total_frames: env steps of training (the same budget for every algorithm).
         frames_per_batch: env steps per collector batch (all envs together).
         num_envs: envs stepped together by the collector (per worker).
@@ -197,8 +192,6 @@ class TrainConfig:
     seed: int = 0
     algorithm: str = "has"
     action_repeat: int = 1
-    action_repeat_past_end: bool = True
-    action_repeat_cut: str = "keep"
     total_frames: int = 10_000
     frames_per_batch: int = 50
     num_envs: int = 1
@@ -249,11 +242,6 @@ class TrainConfig:
                               "null unless collector_kind='ray'", related=("collector_kind",))
         check_positive_int("warmup_frames", self.warmup_frames, minimum=0)
         check_positive_int("checkpoint_interval", self.checkpoint_interval, minimum=0)
-        check_choice("action_repeat_cut", self.action_repeat_cut, CUT_REPEATS)
-        if self.action_repeat_cut == "drop" and (self.action_repeat == 1 or self.action_repeat_past_end):
-            raise ConfigError("action_repeat_cut", "drop", "'keep' unless action_repeat > 1 and "
-                              "action_repeat_past_end=false (only then does the time limit cut "
-                              "an agent step short)", related=("action_repeat", "action_repeat_past_end"))
         # what this algorithm cannot take together with the other settings
         ALGORITHMS[self.algorithm].validate(self)
         if self.collector_frames_per_batch % self.num_envs:

@@ -30,7 +30,6 @@ from torchrl_has.train.config import EVAL_SEED_OFFSET, TrainConfig, config_from_
 from torchrl_has.train.factories import episode_limit, make_agent, make_buffer, make_train_env
 from torchrl_has.train.state import env_state, load_env_state, rng_state, seed_everything, set_rng_state
 from torchrl_has.transforms import OBJECT_MOVE_THRESHOLD
-from torchrl_has.transforms.frame_skip import REPEATS
 
 log = logging.getLogger(__name__)
 
@@ -244,10 +243,8 @@ class Trainer:
         }
 
     def _env_steps(self, batch: TensorDictBase) -> int:
-        """Env steps a batch took: action_repeat per agent step, or as many as
-        :class:`EpisodeFrameSkip` counted (fewer at an episode's end)."""
-        if ("next", REPEATS) in batch.keys(True):
-            return int(batch.get(("next", REPEATS)).sum())
+        """Env steps a batch took: action_repeat per agent step (TorchRL's frame skip runs
+        every repeat, past an episode's end too)."""
         return batch.numel() * self.cfg.action_repeat
 
     def _process(self, batch: TensorDictBase, steps: int) -> dict[str, float]:
