@@ -83,7 +83,6 @@ her:                        # hindsight goal relabelling; off for the paper's va
   ratio: null               # share of each sampled batch relabelled (null: 0.8) ...
   relabels_per_transition: null  # ... or n relabels per transition, a share n / (n + 1)
   strategy: future          # future | final | episode | random
-  low_level: false          # HAS: also relabel the goal in the low level's input
 
 hiro:                       # HIRO and HRAC (algorithm: hiro; the variants hiro, hrac)
   c: 10                     # a subgoal every c env steps (the original's 10)

@@ -73,7 +73,6 @@ KEYS = {
     "her.ratio": "her.ratio",
     "her.relabels_per_transition": "her.relabels_per_transition",
     "her.strategy": "her.strategy",
-    "her.low_level": "her.low_level",
     "hiro.c": "hiro.c",
     "hiro.subgoal_space": "hiro.subgoal_space",
     "hiro.subgoal_scale": "hiro.subgoal_scale",

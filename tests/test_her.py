@@ -295,7 +295,5 @@ def test_her_config_errors_name_the_setting():
                     her=HERConfig(enabled=True)).validate()
     with pytest.raises(ValueError, match="her.strategy"):
         TrainConfig(task="PointMass", her=HERConfig(enabled=True, strategy="past")).validate()
-    with pytest.raises(ValueError, match="her.low_level"):
-        TrainConfig(task="PointMass", algorithm="sac", her=HERConfig(enabled=True, low_level=True)).validate()
     with pytest.raises(ValueError, match="her.ratio must be null when her.relabels_per_transition"):
         TrainConfig(task="PointMass", her=HERConfig(enabled=True, ratio=0.5, relabels_per_transition=2)).validate()

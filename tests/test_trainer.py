@@ -242,7 +242,6 @@ def test_a_non_finite_loss_before_any_checkpoint_says_so(tmp_path):
         (["scheduler.beta_scale=gap"], "scheduler.beta_scale must be one of"),
         (["eval.switch=max"], "eval.switch must be one of"),
         (["low_level.input=goal"], "low_level.input must be one of"),
-        (["variant=has_her", "her.low_level=true", "low_level.input=state"], "her.low_level"),
         # types, from the dataclasses' annotations
         (["optim.lr=abc"], "optim.lr must be a number \\(float\\), got 'abc'"),
         (["scheduler.k=abc"], "scheduler.k must be an integer, got 'abc'"),

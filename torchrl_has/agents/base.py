@@ -97,7 +97,6 @@ class Algorithm:
         validate: ``(cfg)`` -> raises a :class:`~torchrl_has.settings.ConfigError` for a
             setting this algorithm cannot take together with the others.
         settings: the ``TrainConfig`` field of its own settings (``None``: none).
-        relabels_low_level: hindsight relabelling may reach its low level (``her.low_level``).
     """
 
     name: str
@@ -105,7 +104,6 @@ class Algorithm:
     make_agent: Callable[[TrainConfig, EnvBase], Agent]
     validate: Callable[[TrainConfig], None]
     settings: str | None = None
-    relabels_low_level: bool = False
 
 
 #: algorithm name -> its entry; each agent module registers its own

@@ -609,4 +609,4 @@ def _make_agent(cfg, env) -> HASAgent:
 
 
 register(Algorithm("has", make_env=_make_env, make_agent=_make_agent, validate=check_only_sac_settings,
-                   settings="agent", relabels_low_level=True))
+                   settings="agent"))

@@ -69,6 +69,10 @@ RETIRED: dict[str, Retired] = {
     "action_repeat_cut": Retired(
         "action_repeat_cut", "keep", "a82926a",
         "dropping SACR's cut step stayed below the repeat past the episode's end"),
+    "her.low_level": Retired(
+        "her.low_level", False, "a82926a",
+        "relabelling the goal the low level sees is refused with the default goal-free skills "
+        "and no run used it"),
 }
 
 
@@ -109,16 +113,12 @@ class HERConfig:
             n / (n + 1) (the HER paper's k; set this or ``ratio``).
         strategy: where goals come from: ``"future"`` (a later step of the same episode),
             ``"final"``, ``"episode"`` or ``"random"`` (TorchRL's strategies).
-        low_level: HAS only: also relabel the goal in the low level's input. Its reward is
-            intrinsic and goal-free, so this only changes which goals pi_o and its critic
-            are trained on; off by default (see ``docs/DESIGN.md``).
     """
 
     enabled: bool = False
     ratio: float | None = None
     relabels_per_transition: int | None = None
     strategy: str = "future"
-    low_level: bool = False
 
     @property
     def share(self) -> float:
@@ -284,14 +284,6 @@ class TrainConfig:
                 "her.enabled", True, "false with action_repeat > 1: FrameSkipTransform keeps "
                 "only the last of the repeated steps, so a relabelled reward could not be "
                 "recomputed exactly", related=("action_repeat",))
-        if self.her.low_level and not (self.her.enabled and ALGORITHMS[self.algorithm].relabels_low_level):
-            raise ConfigError("her.low_level", True, "false unless her.enabled and "
-                              "algorithm='has' (it relabels HAS's low level)",
-                              related=("her.enabled", "algorithm"))
-        if self.her.low_level and self.agent.low_level_input == "state":
-            raise ConfigError("her.low_level", True, "false with agent.low_level_input='state' "
-                              "(it relabels the goal the low level sees, and it sees none)",
-                              related=("agent.low_level_input",))
 
     @property
     def collector_frames_per_batch(self) -> int:

@@ -47,7 +47,8 @@ def make_buffer(cfg: TrainConfig, agent: Agent, name: str, read_keys=None) -> Te
     """
     capacity = agent.buffer_capacity(name, cfg.buffer_size, cfg.batch_size)
     her = cfg.her
-    relabel = her.enabled and (name in ("sac", "high") or (name == "low" and her.low_level))
+    # the level that sees the env reward (the low level's reward is intrinsic)
+    relabel = her.enabled and name in ("sac", "high")
     storage = LazyTensorStorage(capacity) if relabel or read_keys is None else KeySelectingStorage(
         capacity, read_keys=read_keys)
     if relabel:
