@@ -80,8 +80,7 @@ discriminator:
 
 her:                        # hindsight goal relabelling; off for the paper's variants
   enabled: false            # flat SAC's buffer, or HAS's high level (the env-reward level)
-  ratio: null               # share of each sampled batch relabelled (null: 0.8) ...
-  relabels_per_transition: null  # ... or n relabels per transition, a share n / (n + 1)
+  ratio: null               # share of each sampled batch relabelled (null: 0.8)
   strategy: future          # future | final | episode | random
 
 hiro:                       # HIRO and HRAC (algorithm: hiro; the variants hiro, hrac)

@@ -71,7 +71,6 @@ KEYS = {
     "optim.target_entropy": "agent.target_entropy",
     "her.enabled": "her.enabled",
     "her.ratio": "her.ratio",
-    "her.relabels_per_transition": "her.relabels_per_transition",
     "her.strategy": "her.strategy",
     "hiro.c": "hiro.c",
     "hiro.subgoal_space": "hiro.subgoal_space",

@@ -183,10 +183,7 @@ def test_the_ratio_sets_the_share_of_relabelled_rows(toy):
     rb = _buffer(toy["low"], segment=False, ratio=0.25)
     _, info = rb.sample(return_info=True)
     assert int(info["relabelled"].sum()) == int(128 * 0.25)
-    assert her_ratio(relabels_per_transition=4) == 0.8
     assert her_ratio() == 0.8
-    with pytest.raises(ValueError, match="not both"):
-        her_ratio(0.5, 4)
     with pytest.raises(ValueError, match="in \\[0, 1\\]"):
         her_ratio(1.5)
 
@@ -295,5 +292,5 @@ def test_her_config_errors_name_the_setting():
                     her=HERConfig(enabled=True)).validate()
     with pytest.raises(ValueError, match="her.strategy"):
         TrainConfig(task="PointMass", her=HERConfig(enabled=True, strategy="past")).validate()
-    with pytest.raises(ValueError, match="her.ratio must be null when her.relabels_per_transition"):
-        TrainConfig(task="PointMass", her=HERConfig(enabled=True, ratio=0.5, relabels_per_transition=2)).validate()
+    with pytest.raises(ValueError, match=r"her.ratio must be in \[0, 1\]"):
+        TrainConfig(task="PointMass", her=HERConfig(enabled=True, ratio=1.5)).validate()

@@ -116,7 +116,7 @@ def test_variant_settings_reach_the_config():
     assert recipe_config("variant=has_her").her.enabled
     sac_her = recipe_config("variant=sac_her")
     assert sac_her.algorithm == "sac" and sac_her.her.enabled
-    assert recipe_config("her.relabels_per_transition=4").her.share == 0.8
+    assert recipe_config("her.ratio=0.5").her.share == 0.5
 
 
 @pytest.mark.parametrize("variant", ["has", "has_incentive", "has_dynamic", "hidio", "has_static",

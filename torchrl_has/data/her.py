@@ -46,23 +46,9 @@ from torchrl_has.envs import GoalReward
 EPISODE_END = "episode_end"
 
 
-def her_ratio(ratio: float | None = None, relabels_per_transition: int | None = None) -> float:
-    """The share of each sampled batch to relabel, from either of its two usual settings.
-
-    ``relabels_per_transition`` = n is the HER paper's (and Stable-Baselines3's
-    ``n_sampled_goal``): n relabelled samples for every original one, a share n / (n + 1)
-    (n = 4: 0.8). Give one of the two, or neither (0.8).
-    """
-    if ratio is not None and relabels_per_transition is not None:
-        raise ValueError(
-            "give her ratio or relabels_per_transition, not both (n relabels per transition "
-            "is the ratio n / (n + 1))"
-        )
-    if relabels_per_transition is not None:
-        n = relabels_per_transition
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise ValueError(f"relabels_per_transition must be an int >= 0, got {n!r}")
-        return n / (n + 1)
+def her_ratio(ratio: float | None = None) -> float:
+    """The share of each sampled batch to relabel (``None``: 0.8, the HER paper's k = 4
+    relabelled samples per original one, a share k / (k + 1))."""
     ratio = 0.8 if ratio is None else float(ratio)
     if not 0.0 <= ratio <= 1.0:
         raise ValueError(f"her ratio must be in [0, 1], got {ratio}")

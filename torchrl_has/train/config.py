@@ -73,6 +73,10 @@ RETIRED: dict[str, Retired] = {
         "her.low_level", False, "a82926a",
         "relabelling the goal the low level sees is refused with the default goal-free skills "
         "and no run used it"),
+    "her.relabels_per_transition": Retired(
+        "her.relabels_per_transition", None, "a82926a",
+        "a second spelling of her.ratio (n relabels per transition are the ratio n / (n + 1)) "
+        "that no run used"),
 }
 
 
@@ -108,32 +112,24 @@ class HERConfig:
     Attributes:
         enabled: relabel the flat SAC buffer, or HAS's high-level buffer (the level that
             sees the env reward).
-        ratio: share of each sampled batch that is relabelled (default 0.8).
-        relabels_per_transition: n relabelled samples per original one, i.e. a ratio of
-            n / (n + 1) (the HER paper's k; set this or ``ratio``).
+        ratio: share of each sampled batch that is relabelled (``None``: 0.8; the HER
+            paper's k relabels per transition are a share k / (k + 1)).
         strategy: where goals come from: ``"future"`` (a later step of the same episode),
             ``"final"``, ``"episode"`` or ``"random"`` (TorchRL's strategies).
     """
 
     enabled: bool = False
     ratio: float | None = None
-    relabels_per_transition: int | None = None
     strategy: str = "future"
 
     @property
     def share(self) -> float:
-        return her_ratio(self.ratio, self.relabels_per_transition)
+        return her_ratio(self.ratio)
 
     def validate(self) -> None:
         check_types(self)
-        if self.ratio is not None and self.relabels_per_transition is not None:
-            raise ConfigError("ratio", self.ratio, "null when relabels_per_transition is given "
-                              "(n relabels per transition is the ratio n / (n + 1))",
-                              related=("relabels_per_transition",))
         if self.ratio is not None:
             check_range("ratio", self.ratio, 0, 1)
-        if self.relabels_per_transition is not None:
-            check_positive_int("relabels_per_transition", self.relabels_per_transition, minimum=0)
         check_choice("strategy", self.strategy, HER_STRATEGIES)
 
 
