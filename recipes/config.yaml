@@ -126,7 +126,6 @@ moc:                        # MOC (algorithm: moc; variant moc): the authors' PP
   option_policy_lr: 8.0e-5
   adam_eps: 1.0e-5
   eta: 0.9                  # weight of the other options' share in each update (the authors' launch line)
-  eta_sampling: bernoulli   # bernoulli (one draw per batch, the authors' code) | mean (the paper's mixture)
   normalize_advantage: true
   log_std_init: 0.0
 

@@ -112,7 +112,6 @@ KEYS = {
     "moc.option_policy_lr": "moc.option_policy_lr",
     "moc.adam_eps": "moc.adam_eps",
     "moc.eta": "moc.eta",
-    "moc.eta_sampling": "moc.eta_sampling",
     "moc.normalize_advantage": "moc.normalize_advantage",
     "moc.log_std_init": "moc.log_std_init",
     "adinfo.num_options": "adinfo.num_options",

@@ -80,9 +80,10 @@ def test_batched_envs_are_stored_as_rows():
 
 
 def test_every_option_is_weighted_by_hand_on_a_rollout():
-    # eta = 1 (mean): w_t(o) = beta(s_t, o-) pi_Omega(o|s_t) + (1 - beta) 1[o = o-], beta = 1 at a start
+    # eta = 1 (a Bernoulli(1) draw is 1): w_t(o) = beta(s_t, o-) pi_Omega(o|s_t) + (1 - beta) 1[o = o-],
+    # beta = 1 at a start
     env = _env()
-    agent = _agent(env, eta=1.0, eta_sampling="mean")
+    agent = _agent(env, eta=1.0)
     batch = _rollout(env, agent, 40)
     agent.observe(batch)
     prepared, eta = agent.prepare(batch.unsqueeze(0))
@@ -126,7 +127,7 @@ def test_resume_from_builder_state_equals_the_uninterrupted_update():
 
 @pytest.mark.parametrize("field, value", [
     ("num_options", 0), ("num_options", 1), ("horizon", 0), ("epochs", 1.5), ("minibatch_size", 100), ("eta", 1.5),
-    ("eta_sampling", "always"), ("clip_epsilon", 0.0), ("lr", 0.0), ("gamma", 1.5), ("gae_lambda", -0.1),
+    ("clip_epsilon", 0.0), ("lr", 0.0), ("gamma", 1.5), ("gae_lambda", -0.1),
     ("option_entropy_coeff", -1.0), ("normalize_advantage", "yes"),
 ])
 def test_bad_settings_raise_a_config_error_naming_the_field(field, value):
@@ -139,7 +140,7 @@ def test_a_new_collector_trajectory_cuts_the_trace():
     # multi_async collectors hand batches of different workers in turn: a change of the
     # collector's trajectory id is a cut (bootstrap with U, no w_{t-1} from the other row)
     env = _env()
-    agent = _agent(env, eta=1.0, eta_sampling="mean")
+    agent = _agent(env, eta=1.0)
     batch = _rollout(env, agent, 12)
     batch["next", "done"].zero_()
     batch["next", "terminated"].zero_()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
 import torch
 from tensordict import TensorDict
 from torch import nn
@@ -46,13 +45,10 @@ def test_update_weights_by_hand():
 
 
 def test_sample_eta():
-    assert sample_eta(0.3, "mean") == 0.3
     assert sample_eta(1.0) == 1.0 and sample_eta(0.0) == 0.0
     torch.manual_seed(0)
     draws = [sample_eta(0.9) for _ in range(400)]
     assert set(draws) == {0.0, 1.0} and 0.85 < sum(draws) / 400 < 0.95
-    with pytest.raises(ValueError, match="sampling"):
-        sample_eta(0.5, "always")
 
 
 def test_transition_probs_and_importance_ratios_by_hand():

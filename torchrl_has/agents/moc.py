@@ -52,7 +52,6 @@ from torchrl_has.modules.moc import (
     make_option_value,
 )
 from torchrl_has.objectives.moc import (
-    ETA_SAMPLING,
     MOCPPOLoss,
     MOCTerminationLoss,
     OptionPolicyLoss,
@@ -62,7 +61,7 @@ from torchrl_has.objectives.moc import (
     option_update_weights,
     sample_eta,
 )
-from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
+from torchrl_has.settings import ConfigError, check_range, check_types
 from torchrl_has.transforms import OptionScheduler
 
 
@@ -93,8 +92,6 @@ class MOCConfig:
         option_policy_lr: of pi_Omega (``--intlr``, 8e-5).
         adam_eps: Adam's epsilon (``adam_epsilon=1e-5``).
         eta: share of the other options' update (``--eta``: README 0.9; the flag's default 0.1).
-        eta_sampling: ``"bernoulli"``: eta is drawn once per PPO batch from Bernoulli(eta), as
-            the authors' ``sampled_eta``; ``"mean"``: the paper's mixture with eta itself.
         normalize_advantage: standardise the intra-option advantage over the batch (the
             authors' ``atarg``).
         log_std_init: the initial log-std of every option's Gaussian (the authors' 0).
@@ -115,7 +112,6 @@ class MOCConfig:
     option_policy_lr: float = 8e-5
     adam_eps: float = 1e-5
     eta: float = 0.9
-    eta_sampling: str = "bernoulli"
     normalize_advantage: bool = True
     log_std_init: float = 0.0
 
@@ -130,7 +126,6 @@ class MOCConfig:
         if self.minibatch_size > self.horizon:
             raise ConfigError("minibatch_size", self.minibatch_size, f"<= horizon ({self.horizon})",
                               related=("horizon",))
-        check_choice("eta_sampling", self.eta_sampling, ETA_SAMPLING)
         check_range("clip_epsilon", self.clip_epsilon, 0, 1, low_open=True, high_open=True)
         for name in ("entropy_coeff", "option_entropy_coeff"):
             check_range(name, getattr(self, name), 0)
@@ -296,7 +291,7 @@ class MOCAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             terminated=td.get(("next", _keys.TERMINATED)),
         )
         beta_prev = torch.where(is_init, 1.0, (betas * prev).sum(-1, keepdim=True))
-        eta = sample_eta(cfg.eta, cfg.eta_sampling)
+        eta = sample_eta(cfg.eta)
         weight = option_update_weights(beta_prev, probs, prev, option, is_init, eta)
         # w_{t-1}: the previous row's weights within a trajectory; the executed o_{t-1}
         # where that row is not stored (the rollout's first step); 0 at an episode's start

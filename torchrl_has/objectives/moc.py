@@ -11,7 +11,8 @@ beta_t(o) = beta(s_t, o) and pi_t(o) = pi_Omega(o|s_t), the weight of option o a
 At an episode's first step there is no o_{t-1}: the option was drawn from pi_Omega, so
 beta_t(o_{t-1}) is taken as 1 there (the authors set o_{t-1} = o_t at a reset instead).
 Following the authors' code, eta itself is drawn once per PPO batch from Bernoulli(eta)
-(:func:`sample_eta`); the paper's deterministic mixture is ``eta_sampling="mean"``.
+(:func:`sample_eta`); the paper writes the deterministic mixture, the same weights in
+expectation.
 
 The learners (the authors' ``pposgd_simple.py``, ``multi=True``):
 
@@ -42,17 +43,11 @@ from torchrl.objectives.value.functional import generalized_advantage_estimate
 from torchrl_has import _keys
 from torchrl_has.modules.moc import all_option_probs, all_terminations
 
-ETA_SAMPLING = ("bernoulli", "mean")
-
 
 # --- the weights and ratios of the multi-option update -------------------------------------
-def sample_eta(eta: float, sampling: str = "bernoulli", generator: torch.Generator | None = None) -> float:
-    """The eta of one PPO batch: a Bernoulli(eta) draw (the authors' ``sampled_eta``), or
-    eta itself (``"mean"``: the paper's mixture; the same weights in expectation)."""
-    if sampling == "mean":
-        return float(eta)
-    if sampling != "bernoulli":
-        raise ValueError(f"sampling must be one of {ETA_SAMPLING}, got {sampling!r}")
+def sample_eta(eta: float, generator: torch.Generator | None = None) -> float:
+    """The eta of one PPO batch: a Bernoulli(eta) draw (the authors' ``sampled_eta``; the
+    paper's mixture with eta itself has the same weights in expectation)."""
     return float(torch.rand((), generator=generator).item() < eta)
 
 

@@ -77,6 +77,10 @@ RETIRED: dict[str, Retired] = {
         "her.relabels_per_transition", None, "a82926a",
         "a second spelling of her.ratio (n relabels per transition are the ratio n / (n + 1)) "
         "that no run used"),
+    "moc.eta_sampling": Retired(
+        "moc.eta_sampling", "bernoulli", "a82926a",
+        "the MOC paper's mixture, the same weights in expectation as the authors' draw, was "
+        "never run"),
 }
 
 
