@@ -5,7 +5,6 @@ variant_name: has_co
 scheduler:
   discrete: true
   termination: learned
-  beta_scale: none          # beta' comes from the termination network
   option_dim: 6             # N = 6 discrete options
 discriminator:
   input: state_difference   # anchored skills need a critic of (s, o, displacement), not Q(s, .)

@@ -4,4 +4,3 @@
 variant_name: has_dynamic
 scheduler:
   termination: always
-  beta_scale: none          # no beta to scale: every decision switches

@@ -3,6 +3,5 @@
 variant_name: hidio
 scheduler:
   termination: always
-  beta_scale: none          # no beta to scale: every decision switches
 discriminator:
   input: state_action
