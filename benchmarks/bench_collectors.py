@@ -33,7 +33,7 @@ from _common import machine, table  # noqa: E402
 
 import torch  # noqa: E402
 
-from torchrl_has.agents.has import HASConfig  # noqa: E402
+from torchrl_has.settings import replace_settings  # noqa: E402
 from torchrl_has.collectors import make_collector, ray_workers_at_full_priority  # noqa: E402
 from torchrl_has.train import Trainer, TrainConfig, make_agent, make_train_env  # noqa: E402
 
@@ -66,8 +66,8 @@ def loop_rate(cfg: TrainConfig, kind: str, workers: int) -> float:
     timed = {"frames": 0, "seconds": 0.0}
 
     def log(metrics, step):
-        if step > cfg.warmup_frames + cfg.frames_per_batch:  # updates running
-            timed["frames"] += cfg.frames_per_batch
+        if step > cfg.collector.warmup_frames + cfg.collector.frames_per_batch:  # updates running
+            timed["frames"] += cfg.collector.frames_per_batch
             timed["seconds"] += metrics["time/collect"] + metrics["time/process"] + metrics["time/update"]
 
     trainer = Trainer(cfg, log_metrics=log)
@@ -109,12 +109,13 @@ def main() -> None:
         collect_cases += (("ray", 1), ("ray", 2))
         loop_cases += (("ray", 2),)
     torch.set_num_threads(1)
-    cfg = TrainConfig(
-        task=args.task, total_frames=args.loop_frames, warmup_frames=300,
-        low_updates_per_frame=args.upf, high_updates_per_frame=args.upf / 3,
-        discriminator_updates_per_frame=args.upf / 4, eval_interval=10**9, eval_episodes=1,
-        checkpoint_interval=0, agent=HASConfig(),
-    )
+    cfg = replace_settings(TrainConfig(), {
+        "env.task": args.task, "collector.total_frames": args.loop_frames,
+        "collector.warmup_frames": 300, "optim.low_updates_per_frame": args.upf,
+        "optim.high_updates_per_frame": args.upf / 3,
+        "optim.discriminator_updates_per_frame": args.upf / 4, "eval.interval": 10**9,
+        "eval.episodes": 1, "checkpoint.interval": 0,
+    })
     print(f"{args.task}, {machine()}\n", flush=True)
     if args.part in ("collect", "both"):
         rates = rounds_of(collect_cases, args.rounds,

@@ -23,7 +23,7 @@ from _common import machine, table  # noqa: E402
 
 import torch  # noqa: E402
 
-from torchrl_has.agents.has import HASConfig  # noqa: E402
+from torchrl_has.settings import replace_settings  # noqa: E402
 from torchrl_has.train import Trainer, TrainConfig  # noqa: E402
 
 
@@ -33,21 +33,22 @@ CASES = ("sac", "has")
 def make_trainer(case: str, args, on_batch) -> tuple[Trainer, dict, int]:
     high = args.upf / 3 if args.high_upf is None else args.high_upf
     disc = args.upf / 4 if args.disc_upf is None else args.disc_upf
-    cfg = TrainConfig(
-        task=args.task, algorithm="sac" if case == "sac" else "has", total_frames=args.frames,
-        warmup_frames=256, num_envs=args.envs, frames_per_batch=50 // args.envs * args.envs,
-        low_updates_per_frame=args.upf, high_updates_per_frame=high,
-        discriminator_updates_per_frame=disc, eval_interval=10**9, eval_episodes=1,
-        checkpoint_interval=0, agent=HASConfig(),
-    )
+    cfg = replace_settings(TrainConfig(), {
+        "env.task": args.task, "algorithm": "sac" if case == "sac" else "has",
+        "collector.total_frames": args.frames, "collector.warmup_frames": 256,
+        "env.num_envs": args.envs, "collector.frames_per_batch": 50 // args.envs * args.envs,
+        "optim.low_updates_per_frame": args.upf, "optim.high_updates_per_frame": high,
+        "optim.discriminator_updates_per_frame": disc, "eval.interval": 10**9, "eval.episodes": 1,
+        "checkpoint.interval": 0,
+    })
     timing = {"collect": 0.0, "process": 0.0, "update": 0.0}
 
     def log(metrics, step):
-        if step > cfg.warmup_frames + cfg.frames_per_batch:  # updates running
+        if step > cfg.collector.warmup_frames + cfg.collector.frames_per_batch:  # updates running
             for key in timing:
                 timing[key] += metrics[f"time/{key}"]
 
-    frames = cfg.total_frames - cfg.warmup_frames - cfg.frames_per_batch
+    frames = cfg.collector.total_frames - cfg.collector.warmup_frames - cfg.collector.frames_per_batch
     return Trainer(cfg, log_metrics=log, on_batch=on_batch), timing, frames
 
 

@@ -15,7 +15,7 @@ from _common import machine, table  # noqa: E402
 
 import torch  # noqa: E402
 
-from torchrl_has.agents.has import HASConfig  # noqa: E402
+from torchrl_has.settings import replace_settings  # noqa: E402
 from torchrl_has.train import Trainer, TrainConfig  # noqa: E402
 
 
@@ -33,9 +33,11 @@ def main() -> None:
     rss_start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     rows = []
     for algorithm in ("has", "sac"):
-        cfg = TrainConfig(task=args.task, algorithm=algorithm, total_frames=100, warmup_frames=99,
-                          buffer_size=args.buffer_size, eval_interval=10**9, eval_episodes=1,
-                          checkpoint_interval=0, agent=HASConfig())
+        cfg = replace_settings(TrainConfig(), {
+            "env.task": args.task, "algorithm": algorithm, "collector.total_frames": 100,
+            "collector.warmup_frames": 99, "replay_buffer.size": args.buffer_size,
+            "eval.interval": 10**9, "eval.episodes": 1, "checkpoint.interval": 0,
+        })
         trainer = Trainer(cfg)
         batch = next(iter(trainer.collector))
         for name, td in trainer.agent.transitions(batch).items():

@@ -163,9 +163,11 @@ def has_learners(b: int):
     from torchrl.data import Bounded
 
     from torchrl_has.agents.has import HASAgent, HASConfig
+    from torchrl_has.config import NetworkConfig
 
-    agent = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
-    reference = HASAgent(HASConfig(hidden=(HID, HID)), OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)),
+    config = HASConfig(network=NetworkConfig(hidden=(HID, HID)))
+    agent = HASAgent(config, OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
+    reference = HASAgent(config, OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)),
                          fast_losses=False)
     low, high = low_batch(b), high_batch(b)
     fns = {

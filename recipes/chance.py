@@ -76,8 +76,8 @@ def task_chance(task: str, episodes: int, seed: int = 0) -> dict:
 def evaluation_env(cfg):
     """The run's evaluation env without its agent's transforms: the same seed and envs as
     training's (``Trainer.eval_env``), so the same resets."""
-    return make_env(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval_envs,
-                    max_episode_steps=cfg.max_episode_steps)
+    return make_env(cfg.env.task, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval.envs,
+                    max_episode_steps=cfg.env.max_episode_steps)
 
 
 def chance_curve(run_dir: Path, evals: int | None = None, *, progress: bool = True) -> dict:
@@ -98,12 +98,12 @@ def chance_curve(run_dir: Path, evals: int | None = None, *, progress: bool = Tr
         raise ValueError(f"{run_dir} holds no evaluation yet")
     env = evaluation_env(cfg)
     try:
-        still, limit = zero_action(env), episode_limit(env, max_episode_steps=cfg.max_episode_steps)
-        chance = [evaluate(still, env, cfg.eval_episodes, limit)["success_rate"]
+        still, limit = zero_action(env), episode_limit(env, max_episode_steps=cfg.env.max_episode_steps)
+        chance = [evaluate(still, env, cfg.eval.episodes, limit)["success_rate"]
                   for _ in tqdm(made, desc="chance", unit="eval", disable=not progress)]
     finally:
         env.close()
-    return {"task": cfg.task, "seed": cfg.seed, "episodes": cfg.eval_episodes,
+    return {"task": cfg.env.task, "seed": cfg.seed, "episodes": cfg.eval.episodes,
             "frames": [e["frames"] for e in made], "chance": chance,
             "run": [e["eval/success_rate"] for e in made]}
 

@@ -49,7 +49,7 @@ def evaluate_switch_rules(source: Path, rules: list[str], episodes: int, seed: i
         env = make_train_env(cfg, seed=seed, num_envs=1)
         try:
             torch.manual_seed(seed)
-            limit = episode_limit(env, cfg.action_repeat, cfg.max_episode_steps)
+            limit = episode_limit(env, cfg.action_repeat, cfg.env.max_episode_steps)
             results[rule] = evaluate(agent.policy, env, episodes, limit)
         finally:
             env.close()

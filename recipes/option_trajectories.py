@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
                         paths=traj.paths, goal=traj.goal)
     spread = np.linalg.norm(traj.paths[:, -1] - traj.paths[:, 0], axis=-1)
     steps_per_s = traj.options.shape[0] * traj.steps / traj.seconds
-    print(f"{cfg.task}: {traj.options.shape[0]} options x {traj.steps} steps ({args.source}) in "
+    print(f"{cfg.env.task}: {traj.options.shape[0]} options x {traj.steps} steps ({args.source}) in "
           f"{traj.seconds:.1f} s ({steps_per_s:.0f} env steps/s)")
     print(f"  end-point distance from the start: mean {spread.mean():.4f}, max {spread.max():.4f}")
     print(f"written: {out}, {out.with_suffix('.npz')}")

@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         out = args.out / f"task_path_s{args.seed}.png"  # --out names a folder
     plot_task_path(p, out, color_mode=args.color)
     table = write_steps(p, out.with_suffix(".csv"))
-    print(f"{cfg.task}, seed {args.seed}: {len(p.options)} steps, "
+    print(f"{cfg.env.task}, seed {args.seed}: {len(p.options)} steps, "
           f"{'success' if p.success else 'no success'}; option changes at steps "
           f"{p.switches.tolist()}; option lengths {p.option_lengths}")
     print(f"written: {out}, {table}")

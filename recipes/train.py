@@ -41,7 +41,7 @@ import torch  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm import tqdm  # noqa: E402
-from utils import FIELD_KEYS, Loggers, make_train_config, write_summary  # noqa: E402
+from utils import Loggers, RecipeConfig, load_config, write_summary  # noqa: E402
 
 from torchrl_has.checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT, CheckpointError  # noqa: E402
 from torchrl_has.runlock import RunDirInUse, RunLock, lock_run_dir  # noqa: E402
@@ -85,7 +85,8 @@ RESUMABLE_KEYS = ("collector.total_frames", "checkpoint.interval", "logger.backe
 def resume_config(run_dir: Path, overrides: list[str]) -> tuple[DictConfig, int | None]:
     """The run's own config (``.hydra/config.yaml``) with the overrides a resume allows,
     and the new budget if ``collector.total_frames`` extends the run (checked against the
-    checkpoint's env steps once it has loaded)."""
+    checkpoint's env steps once it has loaded). :func:`~utils.load_config` reads it as a
+    recorded config: written by the code of the run's day."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     if not run_dir.is_dir():
@@ -95,13 +96,10 @@ def resume_config(run_dir: Path, overrides: list[str]) -> tuple[DictConfig, int 
         raise ConfigError("resume", str(run_dir), "a run directory of recipes/train.py "
                           f"(it has no {saved.relative_to(run_dir)}; a run started from "
                           "Python resumes with Trainer.resume)")
-    # Settings added since the run started are missing from its file: they take the
-    # recipe's defaults here, which only the checks and the loggers read (the run itself is
-    # rebuilt from its checkpoint's config, where such settings keep their old behaviour).
-    base = OmegaConf.load(Path(__file__).resolve().parent / "config.yaml")
-    for key in ("defaults", "hydra"):
-        base.pop(key, None)
-    cfg = OmegaConf.merge(base, OmegaConf.load(saved))
+    # Settings added since the run started are missing from its file: they take their
+    # defaults, which only the checks and the loggers read (the run itself is rebuilt from
+    # its checkpoint's config, where such settings keep their old behaviour).
+    cfg = OmegaConf.load(saved)
     extend_to = None
     for override in OverridesParser.create().parse_overrides(overrides):
         key = override.key_or_group
@@ -124,12 +122,12 @@ def run(cfg: DictConfig, run_dir: Path, *, extend_to: int | None = None) -> int:
     returns the process exit code."""
     torch.set_num_threads(1)
     # Settings are checked before any env or network is built.
-    train_cfg = make_train_config(cfg)
-    with take_run_dir(run_dir, resume=bool(cfg.resume)):
-        return _run_locked(cfg, train_cfg, run_dir, extend_to)
+    config = load_config(cfg, recorded=bool(cfg.resume))
+    with take_run_dir(run_dir, resume=bool(config.resume)):
+        return _run_locked(config, run_dir, extend_to)
 
 
-def _run_locked(cfg: DictConfig, train_cfg, run_dir: Path, extend_to: int | None) -> int:
+def _run_locked(config: RecipeConfig, run_dir: Path, extend_to: int | None) -> int:
     bar = None
 
     def on_batch(frames: int, latest: dict[str, float]) -> None:
@@ -142,22 +140,19 @@ def _run_locked(cfg: DictConfig, train_cfg, run_dir: Path, extend_to: int | None
 
     # Build (or restore) the run; loggers start only once a checkpoint has loaded, so a
     # failed resume leaves the run directory as it was.
-    if cfg.resume:
-        try:
-            trainer = Trainer.resume(run_dir, total_frames=extend_to, on_batch=on_batch)
-        except ConfigError as err:
-            raise err.renamed(FIELD_KEYS) from None
+    if config.resume:
+        trainer = Trainer.resume(run_dir, total_frames=extend_to, on_batch=on_batch)
         # the one training-loop setting a resume may change (the budget is set above)
-        trainer.cfg = dataclasses.replace(trainer.cfg, checkpoint_interval=train_cfg.checkpoint_interval)
+        trainer.cfg = dataclasses.replace(trainer.cfg, checkpoint=config.checkpoint)
         print(f"resuming {run_dir} at env step {trainer.frames}")
     else:
-        trainer = Trainer(train_cfg, run_dir, on_batch=on_batch)
-    loggers = Loggers(cfg, run_dir)
-    if cfg.resume:
+        trainer = Trainer(config.train_config(), run_dir, on_batch=on_batch)
+    loggers = Loggers(config, run_dir)
+    if config.resume:
         loggers.trim(trainer.frames)  # rows logged after the checkpoint are logged again
     trainer.log_metrics = loggers
     # a log file (not a terminal) gets a line every 30 s rather than every batch
-    bar = tqdm(total=trainer.cfg.total_frames, initial=trainer.frames, unit="frames",
+    bar = tqdm(total=trainer.cfg.collector.total_frames, initial=trainer.frames, unit="frames",
                dynamic_ncols=True, mininterval=0.5 if sys.stderr.isatty() else 30.0)
     try:
         result = trainer.run()
@@ -174,16 +169,16 @@ def _run_locked(cfg: DictConfig, train_cfg, run_dir: Path, extend_to: int | None
         loggers.close()
 
     # Report what was achieved.
-    variant = cfg.variant_name
+    variant = config.variant_name
     write_summary(run_dir, variant, trainer.cfg, result)
     final, last = result["final"], result["evals"][-1]
     part = final["since_resume"]
-    print(f"\n{variant} on {trainer.cfg.task}, seed {trainer.cfg.seed}: {final['frames']} env steps "
+    print(f"\n{variant} on {trainer.cfg.env.task}, seed {trainer.cfg.seed}: {final['frames']} env steps "
           f"in {final['wall_clock_s']:.0f} s ({final['fps']:.1f} frames/s)"
           + (f"; since the resume at {part['from_frame']}: {part['frames']} in {part['wall_clock_s']:.0f} s"
              if part["from_frame"] else ""))
     print(f"  updates: {final['updates']}")
-    print(f"  final eval ({trainer.cfg.eval_episodes} episodes): success rate "
+    print(f"  final eval ({trainer.cfg.eval.episodes} episodes): success rate "
           f"{last['eval/success_rate']:.2f}, return {last['eval/return']:.2f}"
           + (f", option length {last['eval/option_length']:.2f}, switch rate "
              f"{last['eval/switch_rate']:.2f}" if "eval/option_length" in last else ""))

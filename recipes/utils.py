@@ -1,217 +1,136 @@
-"""Factories for the training recipe: config -> library settings, loggers."""
+"""The training recipe's settings and loggers: the settings dataclasses registered with hydra,
+the composed config -> those settings, CSV and wandb logging, the run's summary."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
+from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_has.agents.has import HASConfig
-from torchrl_has.agents.hiro import HIROConfig
-from torchrl_has.agents.moc import MOCConfig
-from torchrl_has.agents.adinfo import AdInfoConfig
+from torchrl_has.agents import ALGORITHMS
 from torchrl_has.provenance import differing_settings, provenance
-from torchrl_has.settings import ConfigError, describe, matches
-from torchrl_has.train import HERConfig, TrainConfig
-from torchrl_has.train.config import drop_retired
+from torchrl_has.settings import ConfigError, from_dict
+from torchrl_has.train import TrainConfig
+from torchrl_has.train.config import algorithm_sections, drop_foreign, drop_retired
+
+LOGGER_BACKENDS = ("csv", "wandb")
 
 
-# recipe key -> TrainConfig field ("agent.", "her.", "hiro.", "moc." and "adinfo." for the nested settings): the one
-# table that builds the library's settings and names them back in error messages
-KEYS = {
-    "env.task": "task",
-    "seed": "seed",
-    "algorithm": "algorithm",
-    "action_repeat": "action_repeat",
-    "collector.total_frames": "total_frames",
-    "collector.frames_per_batch": "frames_per_batch",
-    "env.num_envs": "num_envs",
-    "env.reward": "reward",
-    "env.max_episode_steps": "max_episode_steps",
-    "collector.kind": "collector_kind",
-    "collector.workers": "collector_workers",
-    "collector.ray_address": "collector_ray_address",
-    "collector.warmup_frames": "warmup_frames",
-    "optim.low_updates_per_frame": "low_updates_per_frame",
-    "optim.high_updates_per_frame": "high_updates_per_frame",
-    "optim.discriminator_updates_per_frame": "discriminator_updates_per_frame",
-    "replay_buffer.batch_size": "batch_size",
-    "replay_buffer.size": "buffer_size",
-    "eval.interval": "eval_interval",
-    "eval.episodes": "eval_episodes",
-    "eval.envs": "eval_envs",
-    "checkpoint.interval": "checkpoint_interval",
-    "scheduler.option_dim": "agent.option_dim",
-    "scheduler.k": "agent.k",
-    "scheduler.discrete": "agent.discrete",
-    "scheduler.termination": "agent.termination",
-    "scheduler.eta": "agent.eta",
-    "scheduler.ell": "agent.ell",
-    "scheduler.incentive_sign": "agent.incentive_sign",
-    "scheduler.incentive_in_target": "agent.incentive_in_target",
-    "scheduler.beta_temperature": "agent.beta_temperature",
-    "scheduler.beta_scale": "agent.beta_scale",
-    "scheduler.xi": "agent.xi",
-    "scheduler.cut_segments": "agent.cut_segments",
-    "eval.switch": "agent.eval_switch",
-    "discriminator.input": "agent.discriminator_input",
-    "discriminator.learn_std": "agent.discriminator_learn_std",
-    "low_level.input": "agent.low_level_input",
-    "low_level.action_scale": "agent.low_level_action_scale",
-    "low_level.alpha": "agent.low_level_alpha",
-    "low_level.skills": "agent.low_level_skills",
-    "network.hidden": "agent.hidden",
-    "optim.gamma_high": "agent.gamma_high",
-    "optim.gamma_low": "agent.gamma_low",
-    "optim.tau": "agent.tau",
-    "optim.lr": "agent.lr",
-    "optim.alpha_init": "agent.alpha_init",
-    "optim.target_entropy": "agent.target_entropy",
-    "her.enabled": "her.enabled",
-    "her.ratio": "her.ratio",
-    "her.strategy": "her.strategy",
-    "hiro.c": "hiro.c",
-    "hiro.subgoal_space": "hiro.subgoal_space",
-    "hiro.subgoal_scale": "hiro.subgoal_scale",
-    "hiro.correction": "hiro.correction",
-    "hiro.candidates": "hiro.candidates",
-    "hiro.actor_lr": "hiro.actor_lr",
-    "hiro.critic_lr": "hiro.critic_lr",
-    "hiro.critic_weight_decay": "hiro.critic_weight_decay",
-    "hiro.gamma_low": "hiro.gamma_low",
-    "hiro.gamma_high": "hiro.gamma_high",
-    "hiro.policy_noise": "hiro.policy_noise",
-    "hiro.noise_clip": "hiro.noise_clip",
-    "hiro.exploration_low": "hiro.exploration_low",
-    "hiro.exploration_high": "hiro.exploration_high",
-    "hiro.adjacency": "hiro.adjacency",
-    "hiro.adjacency_lambda": "hiro.adjacency_lambda",
-    "hiro.margin_pos": "hiro.margin_pos",
-    "hiro.margin_neg": "hiro.margin_neg",
-    "hiro.adjacency_resolution": "hiro.adjacency_resolution",
-    "hiro.adjacency_interval": "hiro.adjacency_interval",
-    "hiro.adjacency_updates": "hiro.adjacency_updates",
-    "hiro.adjacency_batch": "hiro.adjacency_batch",
-    "hiro.adjacency_lr": "hiro.adjacency_lr",
-    "hiro.adjacency_hidden": "hiro.adjacency_hidden",
-    "hiro.adjacency_embedding": "hiro.adjacency_embedding",
-    "moc.num_options": "moc.num_options",
-    "moc.horizon": "moc.horizon",
-    "moc.epochs": "moc.epochs",
-    "moc.minibatch_size": "moc.minibatch_size",
-    "moc.clip_epsilon": "moc.clip_epsilon",
-    "moc.entropy_coeff": "moc.entropy_coeff",
-    "moc.critic_coeff": "moc.critic_coeff",
-    "moc.option_entropy_coeff": "moc.option_entropy_coeff",
-    "moc.gamma": "moc.gamma",
-    "moc.gae_lambda": "moc.gae_lambda",
-    "moc.lr": "moc.lr",
-    "moc.termination_lr": "moc.termination_lr",
-    "moc.option_policy_lr": "moc.option_policy_lr",
-    "moc.adam_eps": "moc.adam_eps",
-    "moc.eta": "moc.eta",
-    "moc.normalize_advantage": "moc.normalize_advantage",
-    "moc.log_std_init": "moc.log_std_init",
-    "adinfo.num_options": "adinfo.num_options",
-    "adinfo.option_interval": "adinfo.option_interval",
-    "adinfo.mi_weight": "adinfo.mi_weight",
-    "adinfo.marginal_weight": "adinfo.marginal_weight",
-    "adinfo.perturbation_weight": "adinfo.perturbation_weight",
-    "adinfo.perturbation_scale": "adinfo.perturbation_scale",
-    "adinfo.reconstruction_weight": "adinfo.reconstruction_weight",
-    "adinfo.exploration_noise": "adinfo.exploration_noise",
-    "adinfo.policy_noise": "adinfo.policy_noise",
-    "adinfo.noise_clip": "adinfo.noise_clip",
-    "adinfo.policy_delay": "adinfo.policy_delay",
-    "adinfo.actor_lr": "adinfo.actor_lr",
-    "adinfo.critic_lr": "adinfo.critic_lr",
-    "adinfo.option_lr": "adinfo.option_lr",
-    "adinfo.gamma": "adinfo.gamma",
-    "adinfo.option_window": "adinfo.option_window",
-}
-# field -> the recipe key that sets it (T of Eq. 8 is the run's budget)
-FIELD_KEYS = {field: key for key, field in KEYS.items()} | {"agent.total_steps": "collector.total_frames"}
-# the recipe's own settings: key -> annotation
-RECIPE_KEYS = {"variant_name": str, "resume": str | None, "logger.backends": list[str],
-               "logger.wandb_mode": str, "logger.project": str, "logger.exp_name": str | None}
+@dataclass
+class LoggerConfig:
+    """Attributes:
+        backends: any of ``csv`` (TorchRL's CSVLogger: ``csv/<exp_name>/scalars``) and
+            ``wandb`` (a wandb run in the run directory).
+        wandb_mode: ``offline`` (no server or account needed) or ``online`` (synced).
+        project: the wandb project.
+        exp_name: the run's name in both (``None``: ``<variant>_<task>_s<seed>``).
+    """
+
+    backends: list[str] = field(default_factory=lambda: list(LOGGER_BACKENDS))
+    wandb_mode: Literal["offline", "online"] = "offline"
+    project: str = "torchrl_has"
+    exp_name: str | None = None
 
 
-def _leaf_keys(cfg, prefix: str = "") -> list[str]:
-    keys = []
-    for key in cfg.keys():
-        value = cfg._get_node(key)
-        if OmegaConf.is_dict(value):
-            keys += _leaf_keys(value, f"{prefix}{key}.")
-        else:
-            keys.append(f"{prefix}{key}")
-    return keys
+@dataclass
+class RecipeConfig(TrainConfig):
+    """``recipes/train.py``'s settings: a :class:`~torchrl_has.train.TrainConfig` and the
+    recipe's own.
+
+    Attributes:
+        variant_name: the variant's name (``recipes/variant/<name>.yaml`` sets it), which
+            labels the run.
+        resume: a run directory: continue that run from its checkpoint.
+        logger: where the scalars go (:class:`LoggerConfig`).
+    """
+
+    variant_name: str | None = None
+    resume: str | None = None
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+    def validate(self) -> None:
+        super().validate()
+        unknown = sorted(set(self.logger.backends) - set(LOGGER_BACKENDS))
+        if unknown:
+            raise ConfigError("logger.backends", list(self.logger.backends), f"a list of {LOGGER_BACKENDS} "
+                              f"({unknown} are none of them)")
+
+    def train_config(self) -> TrainConfig:
+        """The library's part: what the run trains."""
+        return TrainConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(TrainConfig)})
 
 
-def make_train_config(cfg: DictConfig) -> TrainConfig:
-    """Maps the hydra config onto :class:`TrainConfig` and validates it before any work.
+def _plain(value):
+    """Settings as hydra holds them (tuples as lists)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def register_configs() -> None:
+    """The settings dataclasses as hydra configs (the ConfigStore), so that ``config.yaml``
+    holds no value of its own: ``settings``, every shared section and the recipe's own at
+    their defaults; and the group ``algorithm``, one option per registered algorithm with
+    its ``algorithm`` and its own sections (HAS's ``scheduler``, ``low_level`` and
+    ``discriminator``; ``hiro``, ``moc``, ``adinfo``), which a variant loads with
+    ``defaults: [/algorithm: NAME]``. A run holds only its algorithm's sections: an override
+    of another's (``hiro.c=5`` on a HAS run) is refused by hydra, and ``+hiro.c=5`` by
+    :func:`load_config`."""
+    store = ConfigStore.instance()
+    own = set(algorithm_sections()) | {"algorithm"}
+    settings = {k: v for k, v in dataclasses.asdict(RecipeConfig()).items() if k not in own}
+    store.store(name="settings", node=_plain(settings))
+    for name, entry in ALGORITHMS.items():
+        node = {"algorithm": name, **{key: dataclasses.asdict(cls()) for key, cls in entry.sections.items()}}
+        store.store(group="algorithm", name=name, package="_global_", node=_plain(node))
+
+
+register_configs()
+
+
+def load_config(cfg: DictConfig, *, recorded: bool = False) -> RecipeConfig:
+    """The hydra config as the recipe's settings, validated before any work.
+
+    ``recorded``: ``cfg`` is a run directory's own ``.hydra/config.yaml``, which the code of
+    its day wrote: the sections of other algorithms it holds (every run held all of them
+    before each algorithm's sections were its own) are dropped, as are retired settings at
+    the value that behaves as the code does now; settings added since take their defaults.
 
     Raises:
         ConfigError: naming the recipe key (``optim.lr``), the value and the type or range
-            expected.
+            expected; a key that is no setting; a retired setting at another value.
     """
-    # a retired setting at the value the code now has (a run recorded before it went) is
-    # dropped; at any other value it is refused by name
-    cfg = OmegaConf.create(drop_retired(OmegaConf.to_container(cfg)))
-    known = set(KEYS) | set(RECIPE_KEYS)
-    for key in _leaf_keys(cfg):
-        if key not in known and key.split(".")[0] not in ("defaults", "hydra"):  # e.g. a "+key=value" typo: it would be ignored silently
-            raise ConfigError(key, OmegaConf.select(cfg, key),
-                              "absent: it is not a setting of recipes/config.yaml")
-    for key, hint in RECIPE_KEYS.items():
-        value = OmegaConf.select(cfg, key, default=None)
-        value = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
-        if key != "variant_name" or value is not None:
-            if not matches(value, hint):
-                raise ConfigError(key, value, describe(hint))
-    values: dict[str, dict] = {"": {}, "agent": {}, "her": {}, "hiro": {}, "moc": {}, "adinfo": {}}
-    for key, field in KEYS.items():
-        value = OmegaConf.select(cfg, key)
-        if OmegaConf.is_config(value):
-            value = OmegaConf.to_container(value)
-        if isinstance(value, list):
-            value = tuple(value)
-        group, _, name = field.rpartition(".")
-        values[group][name] = value
-    train_cfg = TrainConfig(**values[""], agent=HASConfig(**values["agent"],
-                                                          total_steps=values[""]["total_frames"]),
-                            her=HERConfig(**values["her"]), hiro=HIROConfig(**values["hiro"]),
-                            moc=MOCConfig(**values["moc"]),
-                            adinfo=AdInfoConfig(**values["adinfo"]))
-    try:
-        train_cfg.validate()
-    except ConfigError as err:
-        raise err.renamed(FIELD_KEYS) from None
-    return train_cfg
+    values = OmegaConf.to_container(cfg, resolve=True)
+    values = drop_retired(values)
+    if recorded:
+        values = drop_foreign(values)
+    config = from_dict(RecipeConfig, values, unknown="absent: it is not a setting of recipes/config.yaml")
+    config.validate()
+    return config
 
 
 class Loggers:
     """Sends scalars to every configured TorchRL logger (CSV files, wandb offline)."""
 
-    def __init__(self, cfg: DictConfig, run_dir: Path) -> None:
+    def __init__(self, cfg: RecipeConfig, run_dir: Path) -> None:
         from torchrl.record.loggers import CSVLogger, WandbLogger
 
         name = cfg.logger.exp_name or f"{cfg.variant_name}_{cfg.env.task}_s{cfg.seed}"
         backends = list(cfg.logger.backends)
-        unknown = set(backends) - {"csv", "wandb"}
-        if unknown:
-            raise ValueError(f"logger.backends: unknown {sorted(unknown)}; allowed: csv, wandb")
         self.loggers = []
         self.csv_dir = run_dir / "csv" / name / "scalars" if "csv" in backends else None
         if "csv" in backends:
             # appends to the same files when a run is resumed
             self.loggers.append(CSVLogger(exp_name=name, log_dir=str(run_dir / "csv")))
         if "wandb" in backends:
-            if cfg.logger.wandb_mode not in ("offline", "online"):
-                raise ValueError(
-                    f"logger.wandb_mode must be 'offline' or 'online', got {cfg.logger.wandb_mode!r}"
-                )
             offline = cfg.logger.wandb_mode == "offline"
             if offline:
                 os.environ["WANDB_MODE"] = "offline"
@@ -221,7 +140,7 @@ class Loggers:
                     offline=offline,
                     save_dir=str(run_dir),
                     project=cfg.logger.project,
-                    config=OmegaConf.to_container(cfg, resolve=True),
+                    config=_plain(dataclasses.asdict(cfg)),
                 )
             )
 
@@ -260,11 +179,14 @@ def write_summary(run_dir: Path, variant: str, train_cfg: TrainConfig, result: d
     differ from the recipe's defaults, by recipe key) and ``curve.csv`` (success rate vs env
     steps) of a run."""
     info = provenance()
-    differing = differing_settings(train_cfg, TrainConfig())
-    info["settings_differing_from_defaults"] = {FIELD_KEYS.get(k, k): v for k, v in differing.items()}
+    # against the defaults of the run's algorithm's own sections, and the default algorithm
+    differing = differing_settings(train_cfg, TrainConfig(algorithm=train_cfg.algorithm))
+    if train_cfg.algorithm != TrainConfig.algorithm:
+        differing = {"algorithm": train_cfg.algorithm, **differing}
+    info["settings_differing_from_defaults"] = differing
     summary = {
         "variant": variant,
-        "task": train_cfg.task,
+        "task": train_cfg.env.task,
         "seed": train_cfg.seed,
         **result["final"],
         "provenance": info,
@@ -274,6 +196,6 @@ def write_summary(run_dir: Path, variant: str, train_cfg: TrainConfig, result: d
     with open(run_dir / "curve.csv", "w") as f:
         f.write("variant,task,seed,frames,success_rate,return\n")
         for e in result["evals"]:
-            f.write(f"{variant},{train_cfg.task},{train_cfg.seed},{e['frames']},"
+            f.write(f"{variant},{train_cfg.env.task},{train_cfg.seed},{e['frames']},"
                     f"{e['eval/success_rate']},{e['eval/return']}\n")
     return summary

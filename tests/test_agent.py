@@ -10,17 +10,18 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_has import _keys
 from torchrl_has.agents.has import HASAgent, HASConfig
+from torchrl_has.settings import replace_settings
 
 OBS, STATE, ACT, OPT = 7, 4, 3, 2  # observation = state (4) ++ goal (3)
 # The hand-made steps below carry no option origin, which the default anchored skills
 # (discriminator_input="displacement") read; tests/test_displacement.py covers those.
-MOTION = dict(discriminator_input="state_difference")
+MOTION = {"discriminator.input": "state_difference"}
 
 
 def _agent(**config) -> HASAgent:
     torch.manual_seed(0)
-    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(16, 16), **(MOTION | config)), obs_dim=OBS,
-                     state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
+    config = replace_settings(HASConfig(), {"scheduler.option_dim": OPT, "network.hidden": (16, 16), **MOTION, **config})
+    agent = HASAgent(config, obs_dim=OBS, state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
     g = torch.Generator().manual_seed(5)
     data = TensorDict({_keys.OBSERVATION: torch.randn(64, OBS, generator=g) * 3 + 1,
                        _keys.STATE: torch.randn(64, STATE, generator=g) * 2 - 1,
@@ -50,7 +51,7 @@ def _actions(agent, goal):
 
 def test_goal_free_skills_ignore_the_goal():
     agent = _agent()  # the default
-    assert agent.config.low_level_input == "state"
+    assert agent.config.low_level.input == "state"
     assert agent.intra_policy.in_keys == [_keys.STATE_NORM, _keys.OPTION]
     assert _keys.STATE_NORM in agent.low_loss.qvalue_network.in_keys
     assert _keys.OBSERVATION_NORM not in agent.low_loss.qvalue_network.in_keys
@@ -65,7 +66,7 @@ def test_goal_free_skills_ignore_the_goal():
 
 
 def test_skills_that_read_the_observation_see_the_goal():
-    agent = _agent(low_level_input="observation")
+    agent = _agent(**{"low_level.input": "observation"})
     assert agent.state_norm is None
     assert agent.intra_policy.in_keys == [_keys.OBSERVATION_NORM, _keys.OPTION]
     a = _actions(agent, torch.tensor([0.1, 0.2, 0.3]))
@@ -73,7 +74,7 @@ def test_skills_that_read_the_observation_see_the_goal():
 
 
 def test_a_goal_free_low_level_update_runs_on_state_only_batches():
-    agent = _agent(low_level_input="state")
+    agent = _agent(**{"low_level.input": "state"})
     g = torch.Generator().manual_seed(2)
     batch = TensorDict({
         _keys.STATE: torch.randn(8, STATE, generator=g), _keys.ACTION: torch.rand(8, ACT, generator=g) * 2 - 1,
@@ -92,9 +93,9 @@ def test_a_goal_free_low_level_update_runs_on_state_only_batches():
 def test_the_scale_free_switch_is_shared_by_acting_and_the_target():
     agent = _agent()  # the default
     assert agent.termination.gap_scale is agent.high_loss.gap_scale
-    assert _agent(beta_scale="none").termination.gap_scale is None
+    assert _agent(**{"scheduler.beta_scale": "none"}).termination.gap_scale is None
     # static scheduling has no beta to scale: the setting is inert there
-    assert _agent(termination="always").high_loss.gap_scale is None
+    assert _agent(**{"scheduler.termination": "always"}).high_loss.gap_scale is None
     # it is state: checkpoints carry it, and a fresh agent loads it
     agent.high_loss.gap_scale.update(torch.tensor([0.25]))
     fresh = _agent()
@@ -102,15 +103,15 @@ def test_the_scale_free_switch_is_shared_by_acting_and_the_target():
     assert fresh.termination.gap_scale.value().item() == pytest.approx(0.25)
 
 
-@pytest.mark.parametrize("setting, value", [("beta_scale", "gap"), ("eval_switch", "max"),
-                                            ("low_level_input", "goal")])
+@pytest.mark.parametrize("setting, value", [("scheduler.beta_scale", "gap"), ("eval_switch", "max"),
+                                            ("low_level.input", "goal")])
 def test_unknown_setting_values_are_refused_by_name(setting, value):
     with pytest.raises(ValueError, match=f"{setting} must be one of"):
-        HASConfig(**{setting: value}).validate()
+        replace_settings(HASConfig(), {setting: value}).validate()
 
 
 def test_the_action_scale_shrinks_the_skills_action_box():
-    agent = _agent(low_level_action_scale=0.25)
+    agent = _agent(**{"low_level.action_scale": 0.25})
     td = _steps(torch.zeros(3))
     td[_keys.OPTION] = td[_keys.PREV_OPTION]
     with torch.no_grad():
@@ -120,25 +121,26 @@ def test_the_action_scale_shrinks_the_skills_action_box():
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             action = agent.policy(td)[_keys.ACTION]
     torch.testing.assert_close(action, torch.full_like(action, 0.25), atol=1e-4, rtol=0)
-    with pytest.raises(ValueError, match="low_level_action_scale"):
-        HASConfig(low_level_action_scale=0.0).validate()
+    with pytest.raises(ValueError, match="low_level.action_scale"):
+        replace_settings(HASConfig(), {"low_level.action_scale": 0.0}).validate()
 
 
 def test_a_fixed_low_level_alpha_stays_put_and_the_high_level_keeps_tuning():
-    agent = _agent(low_level_alpha=0.01)
+    agent = _agent(**{"low_level.alpha": 0.01})
     assert agent.low_loss._alpha.item() == pytest.approx(0.01)
     assert not any(p is agent.low_loss.log_alpha for p in agent.low_loss.parameters())
     assert any(p is agent.high_loss.log_alpha for p in agent.high_loss.parameters())
     assert _agent().low_loss._alpha.item() == pytest.approx(0.1)  # alpha_init, tuned
-    with pytest.raises(ValueError, match="low_level_alpha"):
-        HASConfig(low_level_alpha=0.0).validate()
+    with pytest.raises(ValueError, match="low_level.alpha"):
+        replace_settings(HASConfig(), {"low_level.alpha": 0.0}).validate()
 
 
 def test_a_batched_envs_action_spec_gives_one_envs_box_and_target_entropy():
     # a 3-env batch's spec is [3, ACT]; SAC's target entropy is -ACT, not -3 * ACT
     torch.manual_seed(0)
-    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(8,), low_level_action_scale=0.5, **MOTION), obs_dim=OBS,
-                     state_dim=STATE, action_spec=Bounded(-2.0, 2.0, shape=(3, ACT)))
+    config = replace_settings(HASConfig(), {"scheduler.option_dim": OPT, "network.hidden": (8,),
+                                            "low_level.action_scale": 0.5, **MOTION})
+    agent = HASAgent(config, obs_dim=OBS, state_dim=STATE, action_spec=Bounded(-2.0, 2.0, shape=(3, ACT)))
     assert agent.low_loss.target_entropy.item() == -ACT
     td = _steps(torch.zeros(3))
     with torch.no_grad():
@@ -151,24 +153,25 @@ def test_a_batched_envs_action_spec_gives_one_envs_box_and_target_entropy():
 
 def test_only_adaptive_scheduling_keeps_options_in_the_high_level_target():
     assert _agent().high_loss.keeps_options
-    assert not _agent(termination="always", beta_scale="none").high_loss.keeps_options
+    assert not _agent(**{"scheduler.termination": "always", "scheduler.beta_scale": "none"}).high_loss.keeps_options
 
 
 def test_the_incentive_in_the_target_follows_the_acting_termination_step():
-    assert _agent(incentive_in_target=False).high_loss.target_incentive is None  # the first reading
+    assert _agent(**{"scheduler.incentive_in_target": False}).high_loss.target_incentive is None  # the first reading
     assert _agent().high_loss.target_incentive is not None  # the default
-    agent = _agent(incentive_in_target=True, incentive_sign=1, eta=0.5, ell=0.5, total_steps=1000)
+    agent = _agent(**{"scheduler.incentive_in_target": True, "scheduler.incentive_sign": 1, "scheduler.eta": 0.5,
+                      "scheduler.ell": 0.5, "total_steps": 1000})
     assert agent.high_loss.target_incentive() == pytest.approx(0.5)
     agent.termination.set_training_step(250)  # halfway through the horizon T l = 500
     assert agent.high_loss.target_incentive() == pytest.approx(0.25)
     agent.termination.set_training_step(600)
     assert agent.high_loss.target_incentive() == 0.0
     # static scheduling's target is beta = 1 already: the setting is inert there
-    assert _agent(termination="always", incentive_in_target=True).high_loss.target_incentive is None
+    assert _agent(**{"scheduler.termination": "always", "scheduler.incentive_in_target": True}).high_loss.target_incentive is None
 
 
 def test_fixed_skills_leave_the_high_level_the_only_learner():
-    agent = _agent(low_level_skills="fixed", low_level_action_scale=0.5)
+    agent = _agent(**{"low_level.skills": "fixed", "low_level.action_scale": 0.5})
     assert agent.learners() == {"high": "high"} and set(agent.optimizers) == {"high"}
     assert agent.low_loss is None and agent.discriminator is None
     assert set(agent.sample_keys()) == {"high"}
@@ -183,11 +186,13 @@ def test_fixed_skills_leave_the_high_level_the_only_learner():
 
 
 def test_fixed_skills_are_refused_with_discrete_options_or_an_option_beyond_the_action():
-    with pytest.raises(ValueError, match="low_level_skills must be 'learned' with discrete=True"):
-        HASConfig(low_level_skills="fixed", discrete=True, termination="learned").validate()
+    with pytest.raises(ValueError, match="low_level.skills must be 'learned' with scheduler.discrete=True"):
+        replace_settings(HASConfig(), {"low_level.skills": "fixed", "scheduler.discrete": True,
+                                       "scheduler.termination": "learned"}).validate()
     with pytest.raises(ValueError, match="option_dim must be at most the action's size \\(3\\)"):
-        HASAgent(HASConfig(option_dim=4, low_level_skills="fixed", hidden=(8,), **MOTION), obs_dim=OBS,
-                 state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
-    with pytest.raises(ValueError, match="low_level_skills must be one of"):
-        HASConfig(low_level_skills="none").validate()
+        config = replace_settings(HASConfig(), {"scheduler.option_dim": 4, "low_level.skills": "fixed",
+                                                "network.hidden": (8,), **MOTION})
+        HASAgent(config, obs_dim=OBS, state_dim=STATE, action_spec=Bounded(-1.0, 1.0, shape=(ACT,)))
+    with pytest.raises(ValueError, match="low_level.skills must be one of"):
+        replace_settings(HASConfig(), {"low_level.skills": "none"}).validate()
 

@@ -8,8 +8,8 @@ import pytest
 
 import torchrl_has.train as train_module
 from torchrl_has.agents import ALGORITHMS, Agent
-from torchrl_has.agents.has import HASConfig
 from torchrl_has.train import TrainConfig, make_agent, make_train_env
+from torchrl_has.settings import replace_settings
 
 
 def test_every_algorithm_is_registered_under_its_name():
@@ -19,7 +19,7 @@ def test_every_algorithm_is_registered_under_its_name():
 
 @pytest.mark.parametrize("name", ["has", "sac", "hiro", "moc", "adinfo"])
 def test_each_agent_keeps_the_contract(name):
-    cfg = TrainConfig(task="PointMass", algorithm=name, agent=HASConfig(hidden=(8,)))
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": name, "network.hidden": (8,)})
     env = make_train_env(cfg, seed=0, num_envs=1)
     try:
         agent = make_agent(env, cfg)
@@ -27,7 +27,7 @@ def test_each_agent_keeps_the_contract(name):
         env.close()
     assert isinstance(agent, Agent)
     for buffer in set(agent.learners().values()):
-        assert agent.buffer_capacity(buffer, cfg.buffer_size, cfg.batch_size) >= cfg.batch_size
+        assert agent.buffer_capacity(buffer, cfg.replay_buffer.size, cfg.replay_buffer.batch_size) >= cfg.replay_buffer.batch_size
     assert isinstance(agent.step_metrics(), dict)
 
 

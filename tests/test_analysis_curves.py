@@ -236,6 +236,9 @@ def test_config_label_splits_the_parametric_ablation(tmp_path):
     # flat SAC has no option dimension to label it with
     sac = RunLog(Path("."), "sac", "FetchPush", 0, [], {"algorithm": "sac", "scheduler": {"option_dim": 6}})
     assert config_label(["scheduler.option_dim", "seed"])(sac) == "sac+seed=None"
+    # a run of another algorithm holds no scheduler section at all
+    hiro = RunLog(Path("."), "hrac", "FetchPush", 0, [], {"algorithm": "hiro", "hiro": {"c": 5}})
+    assert config_label(["scheduler.option_dim", "hiro.c"])(hiro) == "hrac+c=5"
 
 
 def _check_png(path: Path, min_size: tuple[int, int] = (300, 200)) -> None:

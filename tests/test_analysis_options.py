@@ -13,7 +13,6 @@ from PIL import Image
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from torchrl_has import _keys
-from torchrl_has.agents.has import HASConfig
 from torchrl_has.analysis.options import (
     goal_shift,
     option_changes,
@@ -32,9 +31,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 import option_trajectories as option_trajectories_recipe  # noqa: E402
 import task_path as task_path_recipe  # noqa: E402
+from torchrl_has.settings import replace_settings
 
-def _untrained(task: str, option_dim: int = 3, **agent_kwargs):
-    cfg = TrainConfig(task=task, agent=HASConfig(option_dim=option_dim, hidden=(16,), **agent_kwargs))
+
+def _untrained(task: str, option_dim: int = 3, **settings):
+    cfg = replace_settings(TrainConfig(), {"env.task": task, "scheduler.option_dim": option_dim,
+                                           "network.hidden": (16,), **settings})
     env = make_train_env(cfg, seed=0, num_envs=1)
     try:
         agent = make_agent(env, cfg)
@@ -51,7 +53,7 @@ def _plain_rollout(task: str, agent, option: torch.Tensor, steps: int, seed: int
     carries its origin, as in training."""
     env = make_env(task, seed=seed)
     if agent.anchored:
-        env.append_transform(OptionScheduler(option.shape[-1], agent.config.k, origin_key=_keys.STATE))
+        env.append_transform(OptionScheduler(option.shape[-1], agent.config.scheduler.k, origin_key=_keys.STATE))
     td = env.reset()
     states = [td.get(_keys.STATE)]
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -95,7 +97,7 @@ def test_fetch_paths_are_bit_identical_to_fresh_envs():
 
 @torch.no_grad()
 def test_anchored_skill_paths_match_the_env_that_carries_the_origin():
-    cfg, agent = _untrained("PointMass", option_dim=2, discriminator_input="displacement")
+    cfg, agent = _untrained("PointMass", option_dim=2, **{"discriminator.input": "displacement"})
     traj = option_trajectories(cfg, agent, n_options=4, steps=5, seed=3)
     for i in range(4):  # the reference env's scheduler carries option_origin
         ref = _plain_rollout("PointMass", agent, torch.as_tensor(traj.options[i]), 5, seed=3)
@@ -115,14 +117,14 @@ def test_options_from_the_policy_or_uniform():
     traj = option_trajectories(cfg, agent, n_options=20, steps=2, source="policy")
     assert traj.source == "policy"
 
-    _, co = _untrained("PointMass", option_dim=4, discrete=True, termination="learned",
-                       discriminator_input="state_difference")
+    _, co = _untrained("PointMass", option_dim=4, **{"scheduler.discrete": True, "scheduler.termination": "learned",
+                                                     "discriminator.input": "state_difference"})
     one_hot = sample_options(co, 50)
     assert torch.equal(one_hot.sum(-1), torch.ones(50)) and set(one_hot.unique().tolist()) == {0.0, 1.0}
 
 
 def test_flat_agents_have_no_options():
-    cfg = TrainConfig(task="PointMass", algorithm="sac", agent=HASConfig(hidden=(8,)))
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "network.hidden": (8,)})
     agent = make_agent(make_train_env(cfg, seed=0, num_envs=1), cfg)
     with pytest.raises(TypeError, match="no options"):
         option_trajectories(cfg, agent, n_options=2, steps=1)
@@ -166,7 +168,7 @@ def test_task_path_switch_markers_sit_where_the_option_changes(pm_run):
     assert sum(p.option_lengths) == T
     # changes only at decision steps (every k = 3)
     assert set(p.switches.tolist()) <= set(p.decisions.tolist())
-    assert (p.decisions % cfg.agent.k == 0).all()
+    assert (p.decisions % cfg.scheduler.k == 0).all()
     start = make_env("PointMass", seed=5).reset().get(_keys.STATE).numpy()
     np.testing.assert_allclose(p.path[0], start)
     assert p.objects is None
@@ -243,9 +245,9 @@ def test_goal_shift_is_zero_for_goal_free_skills_only(task):
     def agent_for(low_level_input):
         torch.manual_seed(0)
         # motion skills: the resets observed below carry no option for anchored ones
-        cfg = TrainConfig(task=task, agent=HASConfig(option_dim=2, hidden=(8,),
-                                                     low_level_input=low_level_input,
-                                                     discriminator_input="state_difference"))
+        cfg = replace_settings(TrainConfig(), {"env.task": task, "scheduler.option_dim": 2, "network.hidden": (8,),
+                                               "low_level.input": low_level_input,
+                                               "discriminator.input": "state_difference"})
         env = make_train_env(cfg, seed=0, num_envs=1)
         agent = make_agent(env, cfg)
         # statistics of real resets, so standardised goals differ (not all clipped alike)

@@ -11,7 +11,6 @@ import pytest
 import torch
 from PIL import Image
 
-from torchrl_has.agents.has import HASConfig
 from torchrl_has.analysis import video
 from torchrl_has.analysis.video import (
     FrameInfo,
@@ -21,6 +20,7 @@ from torchrl_has.analysis.video import (
     write_video,
 )
 from torchrl_has.train import TrainConfig, load_trained, make_agent, make_train_env, train
+from torchrl_has.settings import replace_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
@@ -32,9 +32,7 @@ HOLD = 5
 @pytest.fixture(scope="module")
 def pm_run(tmp_path_factory) -> Path:
     run_dir = tmp_path_factory.mktemp("pm_video_run")
-    train(TrainConfig(task="PointMass", total_frames=96, frames_per_batch=12, num_envs=2,
-                      warmup_frames=24, batch_size=8, buffer_size=1000, eval_interval=2,
-                      eval_episodes=2, eval_envs=2, agent=HASConfig(option_dim=2, hidden=(8,))),
+    train(replace_settings(TrainConfig(), {"env.task": "PointMass", "collector.total_frames": 96, "collector.frames_per_batch": 12, "env.num_envs": 2, "collector.warmup_frames": 24, "replay_buffer.batch_size": 8, "replay_buffer.size": 1000, "eval.interval": 2, "eval.episodes": 2, "eval.envs": 2, "scheduler.option_dim": 2, "network.hidden": (8,)}),
           run_dir)
     return run_dir
 
@@ -77,7 +75,7 @@ def test_toy_episode_frames_and_records(pm_run):
 
 
 def test_fetch_frames_are_rendered(tmp_path):
-    cfg = TrainConfig(task="FetchReach", agent=HASConfig(option_dim=2, hidden=(8,)))
+    cfg = replace_settings(TrainConfig(), {"env.task": "FetchReach", "scheduler.option_dim": 2, "network.hidden": (8,)})
     env = make_train_env(cfg, seed=0, num_envs=1)
     agent = make_agent(env, cfg)
     env.close()

@@ -13,7 +13,7 @@ from torchrl_has.settings import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
-from utils import make_train_config  # noqa: E402
+from utils import load_config  # noqa: E402
 
 
 def _rows() -> list[tuple[str, str]]:
@@ -31,5 +31,5 @@ def test_each_bad_setting_gives_the_documented_message(overrides, message):
     with initialize_config_dir(str(ROOT / "recipes"), version_base="1.3"):
         cfg = compose("config", overrides=overrides.split())
     with pytest.raises(ConfigError) as err:
-        make_train_config(cfg)
+        load_config(cfg)
     assert str(err.value) == message

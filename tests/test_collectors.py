@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import pytest
@@ -18,18 +17,18 @@ from torchrl_has.collectors import (
     tag_worker,
     worker_seeds,
 )
-from torchrl_has.agents.has import HASConfig
+from torchrl_has.agents.has import HASConfig, SchedulerConfig
 from torchrl_has.envs import make_env
-from torchrl_has.settings import ConfigError
-from torchrl_has.train import Trainer, TrainConfig, make_agent, make_has_env
+from torchrl_has.settings import ConfigError, replace_settings
+from torchrl_has.train import NetworkConfig, Trainer, TrainConfig, make_agent, make_has_env
 
 # the paper's small incentive keeps beta_eta inside (0, 1), so a step the workers miss shows in it
-AGENT = HASConfig(option_dim=2, k=3, hidden=(16,), total_steps=1000, eta=0.1, incentive_sign=-1)
-TINY = TrainConfig(
-    task="PointMass", total_frames=120, frames_per_batch=20, warmup_frames=40, batch_size=8,
-    buffer_size=1000, eval_interval=100, eval_episodes=1, checkpoint_interval=0,
-    agent=AGENT,
-)
+SCHEDULER = SchedulerConfig(option_dim=2, k=3, eta=0.1, incentive_sign=-1)
+AGENT = HASConfig(scheduler=SCHEDULER, network=NetworkConfig(hidden=(16,)), total_steps=1000)
+TINY = replace_settings(TrainConfig(scheduler=SCHEDULER, network=NetworkConfig(hidden=(16,))), {
+    "env.task": "PointMass", "collector.total_frames": 120, "collector.frames_per_batch": 20,
+    "collector.warmup_frames": 40, "replay_buffer.batch_size": 8, "replay_buffer.size": 1000,
+    "eval.interval": 100, "eval.episodes": 1, "checkpoint.interval": 0})
 
 
 def test_worker_seeds_are_fixed_and_apart_across_runs():
@@ -47,15 +46,15 @@ def test_tag_worker_marks_every_step():
 
 
 def test_bad_collector_settings_are_refused_by_name():
-    with pytest.raises(ConfigError, match="collector_kind must be one of"):
-        dataclasses.replace(TINY, collector_kind="ray_cluster").validate()
-    with pytest.raises(ConfigError, match="collector_workers must be 1 with collector_kind='single'"):
-        dataclasses.replace(TINY, collector_workers=2).validate()
-    with pytest.raises(ConfigError, match="collector_workers must be a number that, times num_envs, divides"):
-        dataclasses.replace(TINY, collector_kind="multi_sync", collector_workers=3).validate()
-    with pytest.raises(ConfigError, match="collector_ray_address must be null unless collector_kind='ray'"):
-        dataclasses.replace(TINY, collector_ray_address="auto").validate()
-    dataclasses.replace(TINY, collector_kind="ray", collector_workers=2, collector_ray_address="auto").validate()
+    with pytest.raises(ConfigError, match="collector.kind must be one of"):
+        replace_settings(TINY, {"collector.kind": "ray_cluster"}).validate()
+    with pytest.raises(ConfigError, match="collector.workers must be 1 with collector.kind='single'"):
+        replace_settings(TINY, {"collector.workers": 2}).validate()
+    with pytest.raises(ConfigError, match="collector.workers must be a number that, times env.num_envs, divides"):
+        replace_settings(TINY, {"collector.kind": "multi_sync", "collector.workers": 3}).validate()
+    with pytest.raises(ConfigError, match="collector.ray_address must be null unless collector.kind='ray'"):
+        replace_settings(TINY, {"collector.ray_address": "auto"}).validate()
+    replace_settings(TINY, {"collector.kind": "ray", "collector.workers": 2, "collector.ray_address": "auto"}).validate()
 
 
 def test_global_trajectory_ids_are_unique_across_workers_that_count_from_zero():
@@ -124,7 +123,7 @@ def test_workers_act_with_the_weights_norms_and_step_sent_to_them(sync):
 
 @pytest.mark.parametrize("kind", ["multi_sync", "multi_async"])
 def test_training_with_worker_processes(kind):
-    cfg = dataclasses.replace(TINY, collector_kind=kind, collector_workers=2)
+    cfg = replace_settings(TINY, {"collector.kind": kind, "collector.workers": 2})
     trainer = Trainer(cfg)
     try:
         result = trainer.run()
@@ -139,7 +138,7 @@ def test_training_with_worker_processes(kind):
 
 def _check_a_two_worker_run_resumes(kind: str, run_dir) -> None:
     """60 env steps, a checkpoint, then a resume to 120."""
-    cfg = dataclasses.replace(TINY, collector_kind=kind, collector_workers=2, total_frames=60)
+    cfg = replace_settings(TINY, {"collector.kind": kind, "collector.workers": 2, "collector.total_frames": 60})
     trainer = Trainer(cfg, run_dir)
     try:
         trainer.run()
@@ -165,7 +164,7 @@ def test_a_worker_run_resumes_from_its_checkpoint(kind, tmp_path):
 
 
 def test_a_seeded_multi_sync_run_collects_the_same_data_twice():
-    cfg = dataclasses.replace(TINY, collector_kind="multi_sync", collector_workers=2, total_frames=60)
+    cfg = replace_settings(TINY, {"collector.kind": "multi_sync", "collector.workers": 2, "collector.total_frames": 60})
     actions = []
     for _ in range(2):
         trainer = Trainer(cfg)
@@ -236,7 +235,7 @@ def test_ray_workers_act_with_the_weights_norms_and_step_sent_to_them(local_ray,
 
 
 def test_training_with_ray_actors(local_ray):
-    cfg = dataclasses.replace(TINY, collector_kind="ray", collector_workers=2)
+    cfg = replace_settings(TINY, {"collector.kind": "ray", "collector.workers": 2})
     trainer = Trainer(cfg)
     try:
         result = trainer.run()

@@ -11,6 +11,7 @@ from torchrl_has.envs import PointMassEnv, goal_reward, make_env
 from torchrl_has.settings import ConfigError
 from torchrl_has.train import TrainConfig, make_train_env
 from torchrl_has.transforms import OBJECT_MOVE_THRESHOLD, ObjectContactReward
+from torchrl_has.settings import replace_settings
 
 
 def _toy(threshold: float, batch=()) -> TransformedEnv:
@@ -85,8 +86,8 @@ def test_bad_settings_are_named() -> None:
     with pytest.raises(ConfigError, match="has no object"):
         make_env("FetchReach", reward="contact")
     with pytest.raises(ConfigError, match="has no object"):
-        TrainConfig(task="FetchReach", reward="contact").validate()
-    cfg = TrainConfig(task="FetchPush", reward="contact")
+        replace_settings(TrainConfig(), {"env.task": "FetchReach", "env.reward": "contact"}).validate()
+    cfg = replace_settings(TrainConfig(), {"env.task": "FetchPush", "env.reward": "contact"})
     cfg.her.enabled = True
     with pytest.raises(ConfigError, match="her.enabled"):
         cfg.validate()
@@ -98,9 +99,9 @@ def test_bad_settings_are_named() -> None:
 
 @pytest.mark.parametrize("algorithm", ["has", "sac", "hiro"])
 def test_the_training_env_carries_the_contact_reading(algorithm: str) -> None:
-    cfg = TrainConfig(task="FetchPush", reward="contact", algorithm=algorithm)
+    cfg = replace_settings(TrainConfig(), {"env.task": "FetchPush", "env.reward": "contact", "algorithm": algorithm})
     cfg.validate()
     env = make_train_env(cfg, seed=0, num_envs=1)
     assert any(isinstance(t, ObjectContactReward) for t in env.transform)
-    plain = make_train_env(TrainConfig(task="FetchPush", algorithm=algorithm), seed=0, num_envs=1)
+    plain = make_train_env(replace_settings(TrainConfig(), {"env.task": "FetchPush", "algorithm": algorithm}), seed=0, num_envs=1)
     assert not any(isinstance(t, ObjectContactReward) for t in plain.transform)

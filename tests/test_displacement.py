@@ -14,10 +14,15 @@ from torchrl_has.envs import make_env
 from torchrl_has.modules import OptionDiscriminator, OptionDisplacement, active_origin, option_starts
 from torchrl_has.train import make_agent, make_has_env
 from torchrl_has.transforms import OptionScheduler
+from torchrl_has.agents.has import DiscriminatorConfig
+from torchrl_has.config import NetworkConfig
+from torchrl_has.agents.has import SchedulerConfig
+from torchrl_has.settings import replace_settings
 
 
-def _anchored_rollout(steps=60, num_envs=3, seed=0, task="PointMass", **config):
-    config = HASConfig(option_dim=2, k=3, hidden=(16,), discriminator_input="displacement", **config)
+def _anchored_rollout(steps=60, num_envs=3, seed=0, task="PointMass", **scheduler):
+    config = HASConfig(scheduler=SchedulerConfig(option_dim=2, k=3, **scheduler),
+                       discriminator=DiscriminatorConfig(input="displacement"), network=NetworkConfig(hidden=(16,)))
     env = make_has_env(task, config, seed=seed, num_envs=num_envs)
     agent = make_agent(env, config)
     torch.manual_seed(seed)
@@ -211,5 +216,5 @@ def test_high_level_transitions_carry_the_kept_displacement_at_the_next_decision
 def test_anchored_skills_need_continuous_options():
     from torchrl_has.settings import ConfigError
 
-    with pytest.raises(ConfigError, match="discriminator_input"):
-        HASConfig(option_dim=3, discrete=True, termination="learned", discriminator_input="displacement").validate()
+    with pytest.raises(ConfigError, match="discriminator.input"):
+        replace_settings(HASConfig(), {"scheduler.option_dim": 3, "scheduler.discrete": True, "scheduler.termination": "learned", "discriminator.input": "displacement"}).validate()

@@ -9,38 +9,86 @@ from pathlib import Path
 
 import yaml
 
-from torchrl_has.agents.has import HASConfig
+from hydra import compose, initialize_config_dir
+
+from torchrl_has.agents import ALGORITHMS
 from torchrl_has.train import TrainConfig
 from torchrl_has.train.config import RETIRED
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_composition_example_runs():
+def _readme_example() -> dict:
     text = (ROOT / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     example = next(b for b in blocks if "TransitionBuilder" in b)
     namespace: dict = {}
     exec(compile(example, "README.md", "exec"), namespace)
+    return namespace
+
+
+def _make_train_config():
+    """The settings ``make train`` runs (``recipes/train.py`` with no arguments)."""
+    sys.path.insert(0, str(ROOT / "recipes"))
+    from utils import load_config
+
+    with initialize_config_dir(str(ROOT / "recipes"), version_base="1.3"):
+        return load_config(compose("config")).train_config()
+
+
+def test_readme_composition_example_runs():
+    namespace = _readme_example()
     low, high = namespace["low"], namespace["high"]
     assert low.numel() > 0 and high.numel() > 0
     assert "option_end" in low["next"].keys()
 
 
-def test_recipe_config_matches_dataclass_defaults():
-    cfg = yaml.safe_load((ROOT / "recipes" / "config.yaml").read_text())
-    sys.path.insert(0, str(ROOT / "recipes"))
-    from omegaconf import OmegaConf
-    from utils import make_train_config
+def test_the_readme_example_builds_the_scheduler_make_train_runs():
+    """Its options, decisions, Eq. 4's beta, Eq. 8's incentive and Eq. 6's target as ``make
+    train``'s agent has them; T of Eq. 8 is each run's own budget, and the critic's
+    displacement input belongs to the discriminator's anchored skills, not to the scheduler."""
+    from torchrl_has.train import make_agent, make_train_env
+    from torchrl_has.transforms import OptionScheduler
 
-    train_cfg = make_train_config(OmegaConf.create(cfg))
-    defaults = TrainConfig()
-    agent_defaults = HASConfig(total_steps=defaults.total_frames)
-    for field in dataclasses.fields(TrainConfig):
-        if field.name != "agent":
-            assert getattr(train_cfg, field.name) == getattr(defaults, field.name), field.name
-    for field in dataclasses.fields(HASConfig):
-        assert getattr(train_cfg.agent, field.name) == getattr(agent_defaults, field.name), field.name
+    example = _readme_example()
+    cfg = _make_train_config()
+    env = make_train_env(cfg, seed=0, num_envs=1)
+    try:
+        agent = make_agent(env, cfg)
+        ours = next(t for t in env.transform if isinstance(t, OptionScheduler))
+    finally:
+        env.close()
+    theirs = next(t for t in example["env"].transform if isinstance(t, OptionScheduler))
+    assert (theirs.option_dim, theirs.k, theirs.discrete) == (ours.option_dim, ours.k, ours.discrete)
+    a, b = example["termination"], agent.termination
+    for name in ("mode", "eta", "ell", "incentive_sign", "temperature", "eval_switch"):
+        assert getattr(a, name) == getattr(b, name), name
+    assert (a.eta, a.ell, a.incentive_sign) == (1.0, 0.8, 1)  # the configured ones, not the paper's
+    assert type(a.gap_scale) is type(b.gap_scale)
+    assert (a.gap_scale.rate, a.gap_scale.floor) == (b.gap_scale.rate, b.gap_scale.floor)
+    assert a.gap_scale is example["high_loss"].gap_scale and b.gap_scale is agent.high_loss.gap_scale
+    la, lb = example["high_loss"], agent.high_loss
+    assert (la.temperature, la.keeps_options) == (lb.temperature, lb.keeps_options)
+    assert (la.target_incentive is None) == (lb.target_incentive is None)
+    assert la.target_incentive() == lb.target_incentive()  # at t = 0
+    assert example["builder"].k == agent.builder.k
+    assert example["builder"].cut_segments == agent.config.scheduler.cut_segments
+
+
+def test_the_recipe_config_holds_no_value_and_composes_the_dataclass_defaults():
+    cfg = yaml.safe_load((ROOT / "recipes" / "config.yaml").read_text())
+    assert set(cfg) == {"defaults", "hydra"}  # every value is a dataclass default
+    sys.path.insert(0, str(ROOT / "recipes"))
+    from utils import load_config
+
+    with initialize_config_dir(str(ROOT / "recipes"), version_base="1.3"):
+        has = load_config(compose("config", overrides=["variant=has"]))
+    assert has.train_config() == TrainConfig()
+    for variant in sorted(p.stem for p in (ROOT / "recipes" / "variant").glob("*.yaml")):
+        with initialize_config_dir(str(ROOT / "recipes"), version_base="1.3"):
+            composed = compose("config", overrides=[f"variant={variant}"], return_hydra_config=True)
+        # each variant loads its algorithm's sections
+        assert composed.hydra.runtime.choices["algorithm"] == composed.algorithm, variant
 
 
 # --- The record's links, folders and commands -------------------------------------------------
@@ -121,7 +169,10 @@ def commands(text: str) -> list[str]:
 
 
 def config_keys() -> set[str]:
-    cfg = yaml.safe_load((ROOT / "recipes" / "config.yaml").read_text())
+    """Every key of the recipe's config, each algorithm's sections included."""
+    sys.path.insert(0, str(ROOT / "recipes"))
+    from utils import RecipeConfig
+
     keys = set()
 
     def walk(node, prefix):
@@ -130,7 +181,8 @@ def config_keys() -> set[str]:
             if isinstance(value, dict):
                 walk(value, f"{prefix}{key}.")
 
-    walk(cfg, "")
+    for name in ALGORITHMS:
+        walk(dataclasses.asdict(RecipeConfig(algorithm=name)), "")
     return keys
 
 

@@ -12,6 +12,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 import evaluate as evaluate_recipe  # noqa: E402
+from torchrl_has.settings import replace_settings
 
 def test_each_rule_meets_the_same_episodes(pm_run):
     twice = [evaluate_recipe.evaluate_switch_rules(pm_run, ["sample", "greedy"], 6, seed=3) for _ in range(2)]
@@ -37,9 +38,7 @@ def test_the_policy_file_alone_evaluates_as_the_checkpoint_does(pm_run, tmp_path
 def test_a_flat_policy_evaluates_once_without_switching_rules(tmp_path, capsys):
     from torchrl_has.train import TrainConfig, train
 
-    train(TrainConfig(task="PointMass", algorithm="sac", total_frames=96, frames_per_batch=12,
-                      warmup_frames=24, batch_size=8, buffer_size=1000, eval_interval=4,
-                      eval_episodes=2, checkpoint_interval=0), tmp_path)
+    train(replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "collector.total_frames": 96, "collector.frames_per_batch": 12, "collector.warmup_frames": 24, "replay_buffer.batch_size": 8, "replay_buffer.size": 1000, "eval.interval": 4, "eval.episodes": 2, "checkpoint.interval": 0}), tmp_path)
     assert evaluate_recipe.main([str(tmp_path / "policy.pt"), "--episodes", "3", "--seed", "1"]) == 0
     out = capsys.readouterr().out
     assert " policy: success" in out and "seed 1" in out and "option length" not in out

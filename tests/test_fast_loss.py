@@ -10,14 +10,15 @@ from torchrl.data import Bounded
 from torchrl_has import _keys
 from torchrl_has.agents.has import HASAgent, HASConfig
 from torchrl_has.objectives.fast import FastSACLoss
+from torchrl_has.settings import replace_settings
 
 B, OBS, ACT, OPT = 32, 7, 3, 4
 
 
 def _agent(low: float = -1.0, high: float = 1.0, **config) -> HASAgent:
     torch.manual_seed(0)
-    agent = HASAgent(HASConfig(option_dim=OPT, hidden=(24, 24), **config), obs_dim=OBS, state_dim=5,
-                     action_spec=Bounded(low, high, shape=(ACT,)))
+    config = replace_settings(HASConfig(), {"scheduler.option_dim": OPT, "network.hidden": (24, 24), **config})
+    agent = HASAgent(config, obs_dim=OBS, state_dim=5, action_spec=Bounded(low, high, shape=(ACT,)))
     # targets and alpha away from their initial values, so a mix-up between online and
     # target parameters, or a missing alpha, shows
     with torch.no_grad():
@@ -70,10 +71,11 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # "anchored": both critics read the option's displacement, the high level's set to 0
     # where it scores a new option; "target_incentive": the target's beta shifted by
     # the acting incentive (+0.3 at t = 0)
-    config = {"bounds": dict(low_level_action_scale=1.0), "unit_box": dict(low_level_action_scale=1.0),
-              "saturated": dict(low_level_action_scale=1.0), "q_gap": dict(beta_scale="q_gap"),
-              "anchored": dict(discriminator_input="displacement"),
-              "target_incentive": dict(incentive_in_target=True, incentive_sign=1, eta=0.3)}.get(case, {})
+    whole_box = {"low_level.action_scale": 1.0}
+    config = {"bounds": whole_box, "unit_box": whole_box, "saturated": whole_box,
+              "q_gap": {"scheduler.beta_scale": "q_gap"}, "anchored": {"discriminator.input": "displacement"},
+              "target_incentive": {"scheduler.incentive_in_target": True, "scheduler.incentive_sign": 1,
+                                   "scheduler.eta": 0.3}}.get(case, {})
     agent = _agent(-2.0, 0.5, **config) if case == "bounds" else _agent(**config)
     loss = getattr(agent, f"{level}_loss")
     scale = getattr(loss, "gap_scale", None)

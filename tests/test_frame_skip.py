@@ -5,6 +5,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase, FrameSkipTransform, TransformedEnv
+from torchrl_has.settings import replace_settings
 
 
 class Counter(EnvBase):
@@ -60,7 +61,7 @@ def test_torchrl_s_frame_skip_runs_past_the_end():
 def test_sacr_on_fetch_runs_one_step_past_the_time_limit():
     from torchrl_has.train import TrainConfig, make_train_env
 
-    cfg = TrainConfig(task="FetchReach", algorithm="sac", action_repeat=3)
+    cfg = replace_settings(TrainConfig(), {"env.task": "FetchReach", "algorithm": "sac", "action_repeat": 3})
     env = make_train_env(cfg, seed=0, num_envs=1)
     td = env.rollout(17, break_when_any_done=False)
     assert td["next", "truncated"].flatten().nonzero().flatten().tolist() == [16]
@@ -74,7 +75,7 @@ def test_the_trainer_counts_action_repeat_env_steps_per_agent_step():
     from torchrl_has.train import Trainer, TrainConfig, make_train_env
 
     # PointMass episodes of 5 env steps: agent steps of 3, the repeat running past the end
-    cfg = TrainConfig(task="PointMass", algorithm="sac", action_repeat=3, max_episode_steps=5)
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "action_repeat": 3, "env.max_episode_steps": 5})
     env = make_train_env(cfg, seed=0, num_envs=1)
     td = env.rollout(4, break_when_any_done=False)
     assert td["next", "done"].flatten().tolist() == [False, True, False, True]

@@ -12,8 +12,9 @@ from torchrl_has import _keys
 from torchrl_has.agents.has import HASAgent, HASConfig
 from torchrl_has.data import GoalRelabelBuffer, TransitionBuilder, her_ratio
 from torchrl_has.envs import GoalReward, goal_reward, make_env
-from torchrl_has.train import HERConfig, TrainConfig
+from torchrl_has.train import TrainConfig
 from torchrl_has.transforms import OptionScheduler
+from torchrl_has.settings import replace_settings
 
 K = 3
 # what relabelling may change; everything else of a row must stay as stored
@@ -35,7 +36,7 @@ def _toy_batches(num_envs: int = 3, batches: int = 10, frames_per_batch: int = 3
                    max_episode_steps=max_episode_steps)
     env.append_transform(OptionScheduler(3, K))
     # motion skills: this env's scheduler carries no option origin for anchored ones
-    agent = HASAgent(HASConfig(option_dim=3, k=K, hidden=(16,), discriminator_input="state_difference"),
+    agent = HASAgent(replace_settings(HASConfig(), {"scheduler.option_dim": 3, "scheduler.k": K, "network.hidden": (16,), "discriminator.input": "state_difference"}),
                      obs_dim=4, state_dim=2,
                      action_spec=env.full_action_spec[_keys.ACTION], segment_goals=True)
     collector = Collector(env, agent.policy, frames_per_batch=frames_per_batch,
@@ -288,9 +289,8 @@ def test_goal_reward_reproduces_the_fetch_rewards_bit_for_bit(task):
 
 def test_her_config_errors_name_the_setting():
     with pytest.raises(ValueError, match="action_repeat"):
-        TrainConfig(task="PointMass", algorithm="sac", action_repeat=3,
-                    her=HERConfig(enabled=True)).validate()
+        replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "action_repeat": 3, "her.enabled": True}).validate()
     with pytest.raises(ValueError, match="her.strategy"):
-        TrainConfig(task="PointMass", her=HERConfig(enabled=True, strategy="past")).validate()
+        replace_settings(TrainConfig(), {"env.task": "PointMass", "her.enabled": True, "her.strategy": "past"}).validate()
     with pytest.raises(ValueError, match=r"her.ratio must be in \[0, 1\]"):
-        TrainConfig(task="PointMass", her=HERConfig(enabled=True, ratio=1.5)).validate()
+        replace_settings(TrainConfig(), {"env.task": "PointMass", "her.enabled": True, "her.ratio": 1.5}).validate()

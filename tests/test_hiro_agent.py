@@ -14,12 +14,12 @@ from torchrl_has.train import make_agent, make_train_env
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
-from utils import make_train_config  # noqa: E402
+from utils import load_config  # noqa: E402
 
 
 def recipe_config(*overrides: str):
     with initialize_config_dir(str(ROOT / "recipes"), version_base="1.3"):
-        return make_train_config(compose("config", overrides=list(overrides)))
+        return load_config(compose("config", overrides=list(overrides))).train_config()
 
 
 def _toy(*overrides):
@@ -66,7 +66,7 @@ def test_the_subgoal_space_follows_the_task():
 
 def test_the_variants_reach_the_config():
     hiro = recipe_config("variant=hiro")
-    assert hiro.algorithm == "hiro" and not hiro.hiro.adjacency and hiro.low_updates_per_frame == 1.0
+    assert hiro.algorithm == "hiro" and not hiro.hiro.adjacency and hiro.optim.low_updates_per_frame == 1.0 and hiro.scheduler is None
     hrac = recipe_config("variant=hrac")
     assert hrac.algorithm == "hiro" and hrac.hiro.adjacency
     assert hrac.hiro == HIROConfig(adjacency=True)

@@ -4,43 +4,28 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_has.agents.has import HASConfig
 from torchrl_has.envs import make_env
 from torchrl_has.evaluation import episode_metrics, first_episodes
+from torchrl_has.settings import replace_settings
 from torchrl_has.train import TrainConfig, train
 
 # The toy's state is a position without velocities: the discriminator reads the state
 # difference (docs/DESIGN.md: "state" fails there), with a fixed std so the intrinsic reward's
 # scale does not drift while the high level learns on top of the skills.
-TOY_AGENT = HASConfig(
-    option_dim=2,
-    hidden=(64, 64),
-    lr=1e-3,
-    alpha_init=0.1,
-    gamma_high=0.95,
-    discriminator_input="state_difference",
-    discriminator_learn_std=False,
-)
+TOY = {
+    "env.task": "PointMass", "env.num_envs": 4,
+    "collector.total_frames": 4000, "collector.frames_per_batch": 32, "collector.warmup_frames": 500,
+    "optim.low_updates_per_frame": 0.5, "optim.high_updates_per_frame": 0.5,
+    "optim.discriminator_updates_per_frame": 0.25, "optim.lr": 1e-3, "optim.alpha_init": 0.1,
+    "optim.gamma_high": 0.95, "replay_buffer.batch_size": 128,
+    "eval.interval": 5, "eval.episodes": 40, "eval.envs": 40,
+    "scheduler.option_dim": 2, "network.hidden": (64, 64),
+    "discriminator.input": "state_difference", "discriminator.learn_std": False,
+}
 
 
 def toy_config(**overrides) -> TrainConfig:
-    kwargs = dict(
-        task="PointMass",
-        total_frames=4000,
-        frames_per_batch=32,
-        num_envs=4,
-        warmup_frames=500,
-        low_updates_per_frame=0.5,
-        high_updates_per_frame=0.5,
-        discriminator_updates_per_frame=0.25,
-        batch_size=128,
-        eval_interval=5,
-        eval_episodes=40,
-        eval_envs=40,
-        agent=TOY_AGENT,
-    )
-    kwargs.update(overrides)
-    return TrainConfig(**kwargs)
+    return replace_settings(TrainConfig(), {**TOY, **overrides})
 
 
 def random_policy_success(episodes: int = 400, seed: int = 123) -> float:

@@ -7,9 +7,10 @@ import re
 import sys
 from pathlib import Path
 
-from torchrl_has.agents.has import HASConfig
 from torchrl_has.provenance import code_version, differing_settings, package_versions, provenance
+from torchrl_has.agents.hiro import HIROConfig
 from torchrl_has.train import TrainConfig
+from torchrl_has.settings import replace_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
@@ -28,14 +29,14 @@ def test_the_checkout_names_its_commit_and_a_copy_without_history_its_commit_fil
 def test_versions_and_differing_settings():
     versions = package_versions()
     assert versions["torch"].startswith("2.") and versions["torchrl"] and versions["mujoco"]
-    cfg = TrainConfig(task="PointMass", seed=3, agent=HASConfig(lr=1e-3))
-    assert differing_settings(cfg, TrainConfig()) == {"task": "PointMass", "seed": 3, "agent.lr": 1e-3}
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "seed": 3, "optim.lr": 1e-3})
+    assert differing_settings(cfg, TrainConfig()) == {"env.task": "PointMass", "seed": 3, "optim.lr": 1e-3}
     assert differing_settings(TrainConfig(), TrainConfig()) == {}
     assert set(provenance()) == {"code", "packages", "machine"}
 
 
 def test_the_summary_carries_its_provenance_by_recipe_key(tmp_path):
-    cfg = TrainConfig(task="PointMass", seed=2, agent=HASConfig(lr=1e-3), total_frames=500)
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "seed": 2, "optim.lr": 1e-3, "collector.total_frames": 500})
     result = {"final": {"frames": 500}, "evals": [{"frames": 500, "eval/success_rate": 0.5, "eval/return": -1.0}]}
     summary = json.loads(json.dumps(write_summary(tmp_path, "has", cfg, result)))
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
@@ -43,3 +44,7 @@ def test_the_summary_carries_its_provenance_by_recipe_key(tmp_path):
     assert info["machine"]["cpu_count"] >= 1 and "torch" in info["packages"]
     assert info["settings_differing_from_defaults"] == {
         "env.task": "PointMass", "seed": 2, "optim.lr": 1e-3, "collector.total_frames": 500}
+    # another algorithm's run: its algorithm and its own sections against their defaults
+    hrac = TrainConfig(algorithm="hiro", hiro=HIROConfig(adjacency=True))
+    info = write_summary(tmp_path, "hrac", hrac, result)["provenance"]
+    assert info["settings_differing_from_defaults"] == {"algorithm": "hiro", "hiro.adjacency": True}

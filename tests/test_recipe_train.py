@@ -110,13 +110,80 @@ def test_a_run_from_before_newer_settings_resumes(stopped_run, tmp_path):
     subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
     config = work / ".hydra" / "config.yaml"
     saved = yaml.safe_load(config.read_text())
-    for group, key in (("collector", "kind"), ("collector", "workers"), ("low_level", "skills")):
+    for group, key in (("collector", "kind"), ("collector", "workers"), ("eval", "switch")):
         del saved[group][key]
     config.write_text(yaml.safe_dump(saved))
     frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]
     result = _train([f"resume={work}", f"collector.total_frames={frames + 12}"], cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert json.loads((work / "summary.json").read_text())["frames"] == frames + 12
+
+
+def _as_written_before_the_sections(run_dir: Path) -> None:
+    """Rewrites ``run_dir``'s checkpoint and ``.hydra/config.yaml`` in the form the code up
+    to commit a82926a wrote them: the flat checkpoint config (version 1, T as
+    agent.total_steps), every algorithm's sections in the config file, the retired settings
+    at the values they held."""
+    import yaml
+
+    from torchrl_has.checkpoint import read_checkpoint, save_checkpoint
+    from torchrl_has.train.config import LEGACY_FIELDS, RETIRED, algorithm_sections
+
+    def flat(d, prefix=""):
+        out = {}
+        for key, value in d.items():
+            out.update(flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+        return out
+
+    def nest(items):
+        out = {}
+        for key, value in items.items():
+            *parents, leaf = key.split(".")
+            node = out
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = value
+        return out
+
+    state = read_checkpoint(run_dir / CHECKPOINT)
+    old = {new: old for old, new in LEGACY_FIELDS.items()}
+    config = {old.get(k, k): v for k, v in flat(state["config"]).items() if k not in algorithm_sections()}
+    config["agent.total_steps"] = state.pop("horizon")
+    config.update({r.field: r.value for r in RETIRED.values()})
+    state["config"], state["version"] = nest(config), 1
+    for name in (PREVIOUS_CHECKPOINT, CHECKPOINT):
+        save_checkpoint(state, run_dir)  # both files of the old form
+    path = run_dir / ".hydra" / "config.yaml"
+    saved = yaml.safe_load(path.read_text())
+    saved.update({"algorithm": saved.get("algorithm", "sac"), "scheduler": {"k": 3, "eta": 1.0},
+                  "hiro": {"c": 10}, "moc": {"horizon": 2048}})
+    saved = nest({**flat(saved), **{key: r.value for key, r in RETIRED.items()}})
+    path.write_text(yaml.safe_dump(saved))
+
+
+def test_a_run_directory_written_before_the_settings_were_sections_resumes(stopped_run, tmp_path):
+    _, run_dir, _, _ = stopped_run
+    work = tmp_path / "X"
+    subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
+    _as_written_before_the_sections(work)
+    assert torch.load(work / CHECKPOINT, weights_only=True)["version"] == 1
+    frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]
+    result = _train([f"resume={work}", f"collector.total_frames={frames + 12}"], cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((work / "summary.json").read_text())
+    assert (summary["variant"], summary["frames"]) == ("sac", frames + 12)
+    assert summary["provenance"]["settings_differing_from_defaults"]["algorithm"] == "sac"
+    # a retired setting recorded at another value: refused by name, nothing touched
+    work2 = tmp_path / "Y"
+    subprocess.run(["cp", "-r", str(run_dir), str(work2)], check=True)
+    config = work2 / ".hydra" / "config.yaml"
+    config.write_text(config.read_text() + "action_repeat_past_end: false\n")
+    before = _tree(work2)
+    result = _train([f"resume={work2}"], cwd=tmp_path)
+    assert result.returncode == 2
+    assert ("error: action_repeat_past_end must be absent or true: it was retired after commit a82926a"
+            in result.stderr)
+    assert _tree(work2) == before
 
 
 def test_an_override_a_resume_may_not_change_is_refused_by_name(stopped_run):

@@ -15,6 +15,8 @@ from torchrl_has.agents.has import HASConfig
 from torchrl_has.envs import make_env
 from torchrl_has.train import make_agent, make_has_env
 from torchrl_has.transforms import OptionScheduler
+from torchrl_has.config import NetworkConfig
+from torchrl_has.agents.has import SchedulerConfig
 
 
 def _pointmass(option_dim=3, k=3, **kw):
@@ -55,8 +57,9 @@ def test_option_is_an_action_entry():
     assert td["option"].abs().max() <= 1
 
 
-def _has_rollout(termination="adaptive", k=3, steps=40, num_envs=4, seed=0, **agent_kw):
-    config = HASConfig(option_dim=3, k=k, termination=termination, hidden=(16,), **agent_kw)
+def _has_rollout(termination="adaptive", k=3, steps=40, num_envs=4, seed=0, **scheduler):
+    scheduler = SchedulerConfig(option_dim=3, k=k, termination=termination, **scheduler)
+    config = HASConfig(scheduler=scheduler, network=NetworkConfig(hidden=(16,)))
     env = make_has_env("PointMass", config, seed=seed, num_envs=num_envs)
     agent = make_agent(env, config)
     torch.manual_seed(seed)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 import pytest
 
 from torchrl_has.agents.has import HASConfig
-from torchrl_has.settings import ConfigError, check_range, check_types, describe, matches
-from torchrl_has.train import HERConfig, TrainConfig
+from torchrl_has.config import OptimConfig
+from torchrl_has.settings import ConfigError, check_range, check_types, describe, from_dict, matches
+from torchrl_has.train import TrainConfig
+from torchrl_has.settings import replace_settings
 
 
 @pytest.mark.parametrize("value, hint, ok", [
@@ -18,6 +21,8 @@ from torchrl_has.train import HERConfig, TrainConfig
     ((256, 256), tuple[int, ...], True), ([8], tuple[int, ...], True), ((8, "a"), tuple[int, ...], False),
     (256, tuple[int, ...], False), (["csv"], list[str], True), ("csv", list[str], False),
     (True, bool, True), (1, bool, False), ("s", str, True), (None, str, False),
+    ("a", Literal["a", "b"], True), ("c", Literal["a", "b"], False), (1, Literal[-1, 1], True),
+    (True, Literal[-1, 1], False), (1.0, Literal[-1, 1], False),
 ])
 def test_values_match_their_annotations(value, hint, ok):
     assert matches(value, hint) is ok
@@ -27,20 +32,35 @@ def test_annotations_read_as_phrases():
     assert describe(float | None) == "a number (float) or null"
     assert describe(tuple[int, ...]) == "a list of integers"
     assert describe(bool) == "true or false (bool)"
+    assert describe(Literal["none", "q_gap"]) == "one of ('none', 'q_gap')"
+
+
+def test_settings_read_from_nested_mappings_and_change_by_path():
+    cfg = from_dict(TrainConfig, {"env": {"task": "PointMass"}, "network": {"hidden": [8, 8]},
+                                  "algorithm": "hiro", "hiro": {"c": 5}})
+    assert (cfg.env.task, cfg.network.hidden, cfg.hiro.c, cfg.scheduler) == ("PointMass", (8, 8), 5, None)
+    with pytest.raises(ConfigError, match=r"^env\.tsak must be absent: it is not a setting, got 1$"):
+        from_dict(TrainConfig, {"env": {"tsak": 1}})
+    changed = replace_settings(cfg, {"hiro.c": 7, "env.num_envs": 2})
+    assert (changed.hiro.c, changed.env.num_envs, changed.env.task, cfg.hiro.c) == (7, 2, "PointMass", 5)
+    with pytest.raises(ConfigError, match="tsak"):
+        replace_settings(cfg, {"tsak": 1})
 
 
 def test_the_first_mistyped_field_is_named_with_its_value_and_type():
     with pytest.raises(ConfigError) as err:
-        check_types(dataclasses.replace(HASConfig(), lr="abc"))
+        check_types(dataclasses.replace(OptimConfig(), lr="abc"))
     assert (err.value.field, err.value.value, err.value.expected) == ("lr", "abc", "a number (float)")
     assert str(err.value) == "lr must be a number (float), got 'abc'"
-    # nested settings are named by their path
-    with pytest.raises(ConfigError, match=r"^agent\.k must be an integer, got 'abc'$"):
-        TrainConfig(agent=dataclasses.replace(HASConfig(), k="abc")).validate()
+    # nested settings are named by their path, the recipe's key
+    with pytest.raises(ConfigError, match=r"^scheduler\.k must be an integer, got 'abc'$"):
+        replace_settings(TrainConfig(), {"scheduler.k": "abc"}).validate()
+    with pytest.raises(ConfigError, match=r"^optim\.lr must be a number \(float\), got 'abc'$"):
+        replace_settings(HASConfig(), {"optim.lr": "abc"}).validate()
     with pytest.raises(ConfigError, match=r"^her\.enabled must be true or false \(bool\), got 'yes'$"):
-        TrainConfig(her=HERConfig(enabled="yes")).validate()
+        replace_settings(TrainConfig(), {"her.enabled": "yes"}).validate()
     with pytest.raises(ConfigError, match=r"^seed must be an integer, got 'abc'$"):
-        TrainConfig(seed="abc").validate()
+        replace_settings(TrainConfig(), {"seed": "abc"}).validate()
 
 
 @pytest.mark.parametrize("value, kwargs, phrase", [

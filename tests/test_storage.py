@@ -7,6 +7,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_has.data import KeySelectingStorage
+from torchrl_has.settings import replace_settings
 
 KEYS = ["a", ("next", "b")]
 
@@ -70,7 +71,7 @@ def test_the_has_trainer_samples_only_what_its_learners_read():
     from torchrl_has.agents.has import HASAgent, HASConfig
     from torchrl.data import Bounded
 
-    agent = HASAgent(HASConfig(option_dim=3, hidden=(16, 16)), obs_dim=4, state_dim=2,
+    agent = HASAgent(replace_settings(HASConfig(), {"scheduler.option_dim": 3, "network.hidden": (16, 16)}), obs_dim=4, state_dim=2,
                      action_spec=Bounded(-1.0, 1.0, shape=(2,)))
     keys = agent.sample_keys()
     assert set(keys) == {"low", "high"}

@@ -14,11 +14,13 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from torchrl_has.agents.has import HASConfig
+from torchrl_has.agents.hiro import HIROConfig
+from torchrl_has.settings import replace_settings
 from torchrl_has.train import CHECKPOINT, Trainer, TrainConfig, TrainingDiverged, TrainingStopped, train
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
-from utils import make_train_config  # noqa: E402
+from utils import load_config  # noqa: E402
 
 VARIANTS = sorted(p.stem for p in (ROOT / "recipes" / "variant").glob("*.yaml"))
 # HIRO / HRAC: short segments, and psi trained within the tiny budget
@@ -45,7 +47,7 @@ TINY = [
 
 def recipe_config(*overrides: str) -> TrainConfig:
     with initialize_config_dir(str(ROOT / "recipes"), version_base="1.3"):
-        return make_train_config(compose("config", overrides=list(overrides)))
+        return load_config(compose("config", overrides=list(overrides))).train_config()
 
 
 def _learner_params(trainer: Trainer) -> dict[str, list[torch.Tensor]]:
@@ -101,18 +103,19 @@ def test_every_variant_trains_each_learner(variant):
 
 
 def test_variant_settings_reach_the_config():
-    assert recipe_config("variant=has_incentive").agent.eta == 0.0
-    assert recipe_config("variant=has_dynamic").agent.termination == "always"
-    hidio = recipe_config("variant=hidio").agent
-    assert (hidio.termination, hidio.discriminator_input) == ("always", "state_action")
-    assert recipe_config("variant=has_static").agent.k == 1
-    fixed = recipe_config("variant=has_fixed").agent
-    assert (fixed.low_level_skills, fixed.low_level_action_scale, fixed.termination) == ("fixed", 1.0, "adaptive")
-    co = recipe_config("variant=has_co").agent
+    assert recipe_config("variant=has_incentive").scheduler.eta == 0.0
+    assert recipe_config("variant=has_dynamic").scheduler.termination == "always"
+    hidio = recipe_config("variant=hidio")
+    assert (hidio.scheduler.termination, hidio.discriminator.input) == ("always", "state_action")
+    assert recipe_config("variant=has_static").scheduler.k == 1
+    fixed = recipe_config("variant=has_fixed")
+    assert (fixed.low_level.skills, fixed.low_level.action_scale, fixed.scheduler.termination) == (
+        "fixed", 1.0, "adaptive")
+    co = recipe_config("variant=has_co").scheduler
     assert co.discrete and co.termination == "learned"
     sacr = recipe_config("variant=sacr")
-    assert (sacr.algorithm, sacr.action_repeat) == ("sac", 3)
-    assert recipe_config("scheduler.option_dim=2", "scheduler.k=5").agent.option_dim == 2
+    assert (sacr.algorithm, sacr.action_repeat, sacr.scheduler) == ("sac", 3, None)
+    assert recipe_config("scheduler.option_dim=2", "scheduler.k=5").scheduler.option_dim == 2
     assert recipe_config("variant=has_her").her.enabled
     sac_her = recipe_config("variant=sac_her")
     assert sac_her.algorithm == "sac" and sac_her.her.enabled
@@ -170,7 +173,7 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
     cut = []
 
     def interrupt(frames, metrics):
-        if frames == 5 * cfg.frames_per_batch:
+        if frames == 5 * cfg.collector.frames_per_batch:
             os.kill(os.getpid(), signal.SIGINT)
 
     trainer = Trainer(cfg, tmp_path / "cut", log_metrics=lambda m, s: cut.append((s, dict(m))),
@@ -179,10 +182,10 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
         trainer.run()
     trainer.close()
     assert (tmp_path / "cut" / CHECKPOINT).exists()
-    assert cut[-1][0] == 5 * cfg.frames_per_batch
+    assert cut[-1][0] == 5 * cfg.collector.frames_per_batch
 
     resumed = Trainer.resume(tmp_path / "cut", log_metrics=lambda m, s: cut.append((s, dict(m))))
-    assert resumed.frames == 5 * cfg.frames_per_batch
+    assert resumed.frames == 5 * cfg.collector.frames_per_batch
     try:
         resumed.run()
     finally:
@@ -191,12 +194,12 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, variant):
 
 
 def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):
-    cfg = dataclasses.replace(_tiny_has(), checkpoint_interval=2)
+    cfg = replace_settings(_tiny_has(), {"checkpoint.interval": 2})
     digest = {}
 
     def poison(frames, metrics):
         path = tmp_path / CHECKPOINT
-        if frames == 5 * cfg.frames_per_batch:  # after the checkpoint of iteration 4
+        if frames == 5 * cfg.collector.frames_per_batch:  # after the checkpoint of iteration 4
             digest["kept"] = hashlib.sha256(path.read_bytes()).hexdigest()
             with torch.no_grad():
                 next(trainer.agent.low_loss.qvalue_network_params.values(True, True)).fill_(float("nan"))
@@ -211,7 +214,7 @@ def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path)
 
 
 def test_a_non_finite_loss_before_any_checkpoint_says_so(tmp_path):
-    cfg = dataclasses.replace(_tiny_has(), checkpoint_interval=0)
+    cfg = replace_settings(_tiny_has(), {"checkpoint.interval": 0})
 
     def poison(frames, metrics):
         with torch.no_grad():
@@ -238,7 +241,6 @@ def test_a_non_finite_loss_before_any_checkpoint_says_so(tmp_path):
         (["scheduler.eta=2"], r"scheduler.eta must be in \[0, 1\], got 2"),
         (["scheduler.ell=-0.1"], "scheduler.ell must be in"),
         (["scheduler.termination=adaptive", "scheduler.discrete=true"], "scheduler.discrete=True"),
-        (["algorithm=dqn"], "algorithm must be one of"),
         (["scheduler.beta_scale=gap"], "scheduler.beta_scale must be one of"),
         (["eval.switch=max"], "eval.switch must be one of"),
         (["low_level.input=goal"], "low_level.input must be one of"),
@@ -268,6 +270,9 @@ def test_resume_refuses_a_missing_checkpoint(tmp_path):
 def test_train_config_defaults_are_valid():
     TrainConfig().validate()
     HASConfig().validate()
+    # the recipe's algorithm=NAME is hydra's group choice; the library names a bad one
+    with pytest.raises(ValueError, match=r"^algorithm must be one of \('has', 'sac'"):
+        replace_settings(TrainConfig(), {"algorithm": "dqn"}).validate()
 
 
 FETCH_TINY = [*TINY, "env.task=FetchReach", "env.num_envs=1", "collector.frames_per_batch=25",
@@ -383,25 +388,29 @@ def test_a_fetch_her_run_that_drops_cut_segments_trains_its_high_level_on_whole_
 def test_a_checkpoint_config_rebuilds_the_config_it_was():
     from torchrl_has.train import config_from_dict
 
-    cfg = TrainConfig(agent=dataclasses.replace(TrainConfig().agent, beta_scale="none", hidden=(16, 8)))
+    cfg = replace_settings(TrainConfig(), {"scheduler.beta_scale": "none", "network.hidden": (16, 8)})
     assert config_from_dict(dataclasses.asdict(cfg)) == cfg
+    hrac = TrainConfig(algorithm="hiro", hiro=HIROConfig(adjacency=True))
+    assert config_from_dict(dataclasses.asdict(hrac)) == hrac and hrac.scheduler is None
 
 
 def test_an_extended_resume_keeps_the_incentive_horizon_it_started_with(tmp_path):
     cfg = recipe_config("variant=has", *TINY)
-    _stopped_by_ctrl_c(cfg, tmp_path, at_frames=5 * cfg.frames_per_batch)
-    resumed = Trainer.resume(tmp_path, total_frames=2 * cfg.total_frames)
+    _stopped_by_ctrl_c(cfg, tmp_path, at_frames=5 * cfg.collector.frames_per_batch)
+    budget = cfg.collector.total_frames
+    resumed = Trainer.resume(tmp_path, total_frames=2 * budget)
     try:
-        assert resumed.cfg.total_frames == 2 * cfg.total_frames
-        assert resumed.cfg.agent.total_steps == cfg.total_frames  # T of Eq. 8 does not jump
+        assert resumed.cfg.collector.total_frames == 2 * budget
+        # T of Eq. 8 does not jump
+        assert resumed.horizon == budget and int(resumed.agent.termination.total_steps) == budget
         resumed.run()
     finally:
         resumed.close()
     again = Trainer.resume(tmp_path)  # the extended run's checkpoint keeps both
     again.close()
-    assert (again.cfg.total_frames, again.cfg.agent.total_steps) == (2 * cfg.total_frames, cfg.total_frames)
-    with pytest.raises(ValueError, match="already trained"):
-        Trainer.resume(tmp_path, total_frames=cfg.total_frames)
+    assert (again.cfg.collector.total_frames, again.horizon) == (2 * budget, budget)
+    with pytest.raises(ValueError, match="collector.total_frames must be >= .* already trained"):
+        Trainer.resume(tmp_path, total_frames=budget)
 
 
 def test_object_move_rate_by_hand():

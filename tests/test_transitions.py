@@ -8,13 +8,14 @@ import torch
 from torchrl_has.agents.has import HASConfig
 from torchrl_has.data import TransitionBuilder, option_run_lengths, switch_rate
 from torchrl_has.train import make_agent, make_has_env
+from torchrl_has.settings import replace_settings
 
 K = 3
 
 
 @pytest.fixture(scope="module")
 def rollout():
-    config = HASConfig(option_dim=2, k=K, hidden=(16,))
+    config = replace_settings(HASConfig(), {"scheduler.option_dim": 2, "scheduler.k": K, "network.hidden": (16,)})
     env = make_has_env("PointMass", config, seed=1, num_envs=3)
     agent = make_agent(env, config)
     torch.manual_seed(1)
@@ -215,7 +216,7 @@ def test_bad_input_names_the_fix(rollout):
 
 
 def test_dropping_cut_segments_leaves_out_only_the_time_limit_s_short_ones():
-    config = HASConfig(option_dim=2, k=K, hidden=(16,))
+    config = replace_settings(HASConfig(), {"scheduler.option_dim": 2, "scheduler.k": K, "network.hidden": (16,)})
     # 31 steps: an episode that runs to the limit ends in a 1-step segment
     env = make_has_env("PointMass", config, seed=1, num_envs=3, max_episode_steps=31)
     torch.manual_seed(1)

@@ -61,6 +61,8 @@ def describe(hint) -> str:
     if hint is str:
         return "a string"
     origin = typing.get_origin(hint)
+    if origin is typing.Literal:
+        return f"one of {typing.get_args(hint)!r}"
     if origin in (typing.Union, types.UnionType):
         return " or ".join(describe(a) for a in typing.get_args(hint))
     if origin in (tuple, list):
@@ -84,6 +86,9 @@ def matches(value, hint) -> bool:
     if hint is str:
         return isinstance(value, str)
     origin = typing.get_origin(hint)
+    if origin is typing.Literal:
+        # the type too: True is no choice of (-1, 1)
+        return any(type(value) is type(a) and value == a for a in typing.get_args(hint))
     if origin in (typing.Union, types.UnionType):
         return any(matches(value, a) for a in typing.get_args(hint))
     if origin in (tuple, list):
@@ -109,6 +114,64 @@ def check_types(obj) -> None:
         hint = hints[f.name]
         if not matches(value, hint):
             raise ConfigError(f.name, value, describe(hint))
+
+
+def settings_class(hint) -> type | None:
+    """The settings dataclass an annotation holds (``SchedulerConfig | None`` -> ``SchedulerConfig``)."""
+    if dataclasses.is_dataclass(hint):
+        return hint
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        found = [a for a in typing.get_args(hint) if dataclasses.is_dataclass(a)]
+        return found[0] if len(found) == 1 else None
+    return None
+
+
+def from_dict(cls, values: Mapping, *, unknown: str = "absent: it is not a setting", path: str = ""):
+    """The settings dataclass ``cls`` from a nested mapping of its fields (a hydra config's
+    container, a checkpoint's ``dataclasses.asdict``): nested settings from their mappings,
+    lists as tuples (but for ``list`` fields); fields not given keep their defaults.
+    Nothing is validated beyond the names.
+
+    Raises:
+        ConfigError: a key that names no field, by its dotted path, with ``unknown`` as
+            what it must be.
+    """
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    kwargs = {}
+    for key, value in values.items():
+        if key not in names:
+            raise ConfigError(f"{path}{key}", value, unknown)
+        nested = settings_class(hints[key])
+        if nested is not None and isinstance(value, Mapping):
+            value = from_dict(nested, value, unknown=unknown, path=f"{path}{key}.")
+        elif isinstance(value, list) and typing.get_origin(hints[key]) is not list:
+            value = tuple(value)
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def replace_settings(config, changes: Mapping[str, object]):
+    """A copy of dataclass ``config`` with ``changes``, each named by its dotted path.
+
+    Example:
+        >>> from torchrl_has.agents.has import HASConfig
+        >>> replace_settings(HASConfig(), {"scheduler.k": 5, "network.hidden": (16,)}).scheduler.k
+        5
+    """
+    grouped: dict[str, dict] = {}
+    for key, value in changes.items():
+        head, _, rest = key.partition(".")
+        grouped.setdefault(head, {})[rest] = value
+    updates = {}
+    for head, items in grouped.items():
+        if not hasattr(config, head) or head not in {f.name for f in dataclasses.fields(config)}:
+            raise ConfigError(head, items, f"a field of {type(config).__name__}")
+        if "" in items:
+            updates[head] = items.pop("")
+        if items:
+            updates[head] = replace_settings(updates.get(head, getattr(config, head)), items)
+    return dataclasses.replace(config, **updates)
 
 
 def check_choice(name: str, value, allowed) -> None:

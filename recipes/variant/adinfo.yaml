@@ -4,8 +4,9 @@
 # advantage-weighted mutual information. Updates: the critic every env step (the actors
 # every 2nd); the option network 0.16 per step, which at batch 256 draws the authors'
 # 40 samples per env step (4000 batches of 50 every 5000 steps).
+defaults:
+  - /algorithm: adinfo        # algorithm: adinfo, with its own sections at their defaults
 variant_name: adinfo
-algorithm: adinfo
 optim:
   low_updates_per_frame: 1.0
   high_updates_per_frame: 0.16

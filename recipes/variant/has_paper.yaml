@@ -2,6 +2,8 @@
 # HAS with the paper read literally and its printed constants: every setting in which the
 # defaults depart from them (docs/DESIGN.md, "Settings that differ from the paper"), set back
 # in one place. On FetchReach at 30k steps, seed 0, it scored 0.00 (docs/RESULTS.md).
+defaults:
+  - /algorithm: has        # algorithm: has, with its own sections at their defaults
 variant_name: has_paper
 scheduler:
   option_dim: 6

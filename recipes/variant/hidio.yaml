@@ -1,5 +1,7 @@
 # @package _global_
 # HIDIO baseline: static scheduling with HIDIO's discriminator input (s', a).
+defaults:
+  - /algorithm: has        # algorithm: has, with its own sections at their defaults
 variant_name: hidio
 scheduler:
   termination: always

@@ -259,8 +259,8 @@ class AdInfoAgent(LowHighLearnersMixin, OptimizersMixin, nn.Module):
 
 def _make_env(cfg, *, seed: int, num_envs: int):
     """The gating picks an option every ``option_interval`` steps and keeps it between."""
-    env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
-                   max_episode_steps=cfg.max_episode_steps)
+    env = make_env(cfg.env.task, seed=seed, num_envs=num_envs, reward=cfg.env.reward,
+                   max_episode_steps=cfg.env.max_episode_steps)
     env.append_transform(OptionScheduler(cfg.adinfo.num_options, cfg.adinfo.option_interval, discrete=True))
     return env
 
@@ -268,7 +268,7 @@ def _make_env(cfg, *, seed: int, num_envs: int):
 def _make_agent(cfg, env) -> AdInfoAgent:
     spec = env.observation_spec
     return AdInfoAgent(cfg.adinfo, obs_dim=spec[_keys.OBSERVATION].shape[-1], state_dim=spec[_keys.STATE].shape[-1],
-                       action_spec=env.full_action_spec[_keys.ACTION], hidden=cfg.agent.hidden, tau=cfg.agent.tau)
+                       action_spec=env.full_action_spec[_keys.ACTION], hidden=cfg.network.hidden, tau=cfg.optim.tau)
 
 
 def _validate(cfg) -> None:
@@ -279,4 +279,4 @@ def _validate(cfg) -> None:
                           related=("algorithm",))
 
 
-register(Algorithm("adinfo", make_env=_make_env, make_agent=_make_agent, validate=_validate, settings="adinfo"))
+register(Algorithm("adinfo", make_env=_make_env, make_agent=_make_agent, validate=_validate, sections={"adinfo": AdInfoConfig}))

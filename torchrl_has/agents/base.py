@@ -9,8 +9,8 @@ differs per algorithm lives in its entry and its agent, none of it in the traine
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import torch
@@ -95,15 +95,17 @@ class Algorithm:
             appended (the scheduler transform, the goal transition, the frame skip).
         make_agent: ``(cfg, env)`` -> the :class:`Agent`, sized from the env's specs.
         validate: ``(cfg)`` -> raises a :class:`~torchrl_has.settings.ConfigError` for a
-            setting this algorithm cannot take together with the others.
-        settings: the ``TrainConfig`` field of its own settings (``None``: none).
+            setting of its own sections, or one it cannot take together with the others.
+        sections: its own settings, by their key in the recipe's config (a field of
+            ``TrainConfig`` each, ``None`` in the runs of other algorithms) -> the
+            dataclass that holds them; only its variants load them.
     """
 
     name: str
     make_env: Callable[..., EnvBase]
     make_agent: Callable[[TrainConfig, EnvBase], Agent]
     validate: Callable[[TrainConfig], None]
-    settings: str | None = None
+    sections: Mapping[str, type] = field(default_factory=dict)
 
 
 #: algorithm name -> its entry; each agent module registers its own
@@ -124,8 +126,8 @@ def algorithm(name: str) -> Algorithm:
 
 def check_only_sac_settings(cfg: TrainConfig) -> None:
     """The settings only flat SAC takes are at their defaults (every other algorithm's check)."""
-    if cfg.agent.target_entropy is not None:
-        raise ConfigError("agent.target_entropy", cfg.agent.target_entropy,
+    if cfg.optim.target_entropy is not None:
+        raise ConfigError("optim.target_entropy", cfg.optim.target_entropy,
                           "null unless algorithm='sac' (the entropy target is flat SAC's "
                           "setting; HAS's learners keep TorchRL's)", related=("algorithm",))
     if cfg.action_repeat > 1:

@@ -14,6 +14,7 @@ termination's view of the high-level critic and its training-step counter among 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
@@ -23,6 +24,7 @@ from torchrl.data import Bounded
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from torchrl_has import _keys
+from torchrl_has.config import NetworkConfig, OptimConfig
 from torchrl_has.modules import (
     DecisionGate,
     FixedSkill,
@@ -48,13 +50,12 @@ from torchrl_has.agents.base import (
     scaled_box,
 )
 from torchrl_has.data import TransitionBuilder
-from torchrl_has.data.transitions import CUT_SEGMENTS
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.modules.discriminator import INPUT_FORMS
 from torchrl_has.modules.termination import EVAL_SWITCHES, MODES, GapScale
 from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
 from torchrl_has.envs import make_env
-from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
+from torchrl_has.settings import ConfigError, check_range, check_types
 from torchrl_has.transforms import OptionScheduler
 from torchrl_has.objectives import (
     DiscreteHighLevelSACLoss,
@@ -70,110 +71,60 @@ LOW_LEVEL_SKILLS = ("learned", "fixed")
 
 
 @dataclass
-class HASConfig:
-    """The settings of a HAS agent; defaults are the paper's (k, discounts, learning rate)
-    except where its literal reading did not learn FetchReach, and measured choices where it
-    is silent (``docs/RESULTS.md``: goal-free skills, anchored 3-D
-    skills, the halved skill action box, the scale-free switch, the incentive's +1 sign at
-    eta = 1 for 0.8 of training and in the Eq. 6 target, the time limit's cut segment
-    dropped). ``recipes/variant/has_paper.yaml``
-    lists the paper's literal reading of each.
+class SchedulerConfig:
+    """The options and their scheduling (``scheduler:`` of the recipe's config).
+
+    Defaults are the paper's (k) except where its literal reading did not learn FetchReach,
+    and measured choices where it is silent (``docs/RESULTS.md``): 3-D options, the
+    scale-free switch, the incentive's +1 sign at eta = 1 for 0.8 of training and in the
+    Eq. 6 target, the time limit's cut segment dropped. ``recipes/variant/has_paper.yaml``
+    sets back the paper's literal reading of each.
 
     Attributes:
-        option_dim: option dimension n (number of options N when ``discrete``).
+        option_dim: option dimension n (number of options N when ``discrete``); 3, the
+            gripper's motion on Fetch.
         k: intra-option step (a decision every k env steps).
-        discrete: one-hot options (HAS-CO).
-        termination: ``"adaptive"`` (HAS), ``"always"`` (static scheduling) or
+        termination: ``"adaptive"`` (HAS), ``"always"`` (static scheduling, HIDIO-like) or
             ``"learned"`` (HAS-CO; needs ``discrete``).
-        eta, ell, incentive_sign: the interruption incentive of Eq. 8.
-        incentive_in_target: ``False`` (the first reading, ``docs/DESIGN.md`` "The Eq. 6 target and the incentive"): the Eq. 6 target's beta has
-            no incentive, so the critic learns the value of the scheduler without it,
-            off the data of the scheduler with it. ``True``: the target's beta is the
-            acting beta_eta, the value of the scheduler that collects the data.
-        beta_temperature: tau of beta = sigmoid((Q+ - Q-)/tau).
+        discrete: one-hot options (HAS-CO).
+        eta, ell, incentive_sign: the interruption incentive of Eq. 8: its size, its duration
+            as a fraction of training, and its sign (+1: switch more early on; -1: the
+            printed sign of Eq. 8).
+        incentive_in_target: ``False`` (the first reading, ``docs/DESIGN.md`` "The Eq. 6
+            target and the incentive"): the Eq. 6 target's beta has no incentive, so the
+            critic learns the value of the scheduler without it, off the data of the
+            scheduler with it. ``True``: the target's beta is the acting beta_eta, the value
+            of the scheduler that collects the data.
+        beta_temperature: tau of Eq. 4, beta = sigmoid((Q+ - Q-)/tau).
         beta_scale: ``"none"``: beta = sigmoid((Q+ - Q-)/tau), the paper's at tau = 1;
             ``"q_gap"``: the gap is divided by a running mean of |Q+ - Q-| too
             (:class:`~torchrl_has.modules.GapScale`), a reading of Eq. 4 that does not
             depend on the reward's scale. Only the adaptive termination has a beta to
             scale: with ``"always"`` or ``"learned"`` the setting has no effect.
-        eval_switch: ``"sample"``: evaluation switches with probability beta;
-            ``"greedy"``: iff beta > 0.5.
         xi: HAS-CO's termination margin.
         cut_segments: ``"drop"``: the last segment of an episode whose time limit is not
             a multiple of k (Fetch's 50 at k = 3: 2 steps) is not stored as a high-level
             transition; ``"keep"`` (the paper, read literally): it is one, bootstrapped at
             the limit (:class:`~torchrl_has.data.TransitionBuilder`; keeping it slowed
             FetchReach, ``docs/RESULTS.md``, "Dropping the cut segment").
-        discriminator_input: ``"state"``, ``"state_action"``, ``"state_difference"`` or
-            ``"displacement"`` (s' - s at the option's start: anchored skills, whose kept
-            option holds the place it leads to; the intra-option policy and its critic
-            then also read the state's displacement since the option started, so that
-            their reward is Markov, and the scheduler carries the option's origin).
-        discriminator_learn_std: learn the discriminator's diagonal std.
-        low_level_input: what the intra-option policy and its critic see besides the
-            option: ``"observation"`` (state and goal) or ``"state"`` (the goal-free
-            state, as the discriminator; the low level's reward ignores the goal).
-        low_level_alpha: ``None``: the low level's entropy coefficient is tuned to SAC's
-            target entropy from ``alpha_init``; a number: it is fixed there (HIDIO's
-            low level uses a fixed 0.01), so the skills' action noise does not grow
-            while the discriminator sharpens.
-        low_level_action_scale: the intra-option policy acts in this fraction of the
-            env's action box, around its centre (1: the whole box). It bounds how far a
-            skill moves per step.
-        low_level_skills: ``"learned"`` (HAS): the intra-option policy is learned on the
-            discriminator's intrinsic reward; ``"fixed"``: a control without the layer of
-            learned skills, the option read as the action's command
-            (:class:`~torchrl_has.modules.FixedSkill`: a[:n] = the scaled box's centre +
-            half-width * o), so no low level or discriminator is built or trained and
-            only the high level learns. Needs continuous options with n at most the
-            action's size.
-        hidden: hidden layer sizes of every network.
-        gamma_high: discount per decision; gamma_low: per env step.
-        tau: soft target update rate; lr: Adam learning rate of every learner.
-        alpha_init: initial entropy coefficient of both SAC levels (0.1: the Fetch reward
-            is -0.1 per step, and SAC's usual 1.0 would swamp it for thousands of updates).
-        target_entropy: flat SAC's entropy target (``None``: TorchRL's ``-dim(A)``); a
-            higher one keeps its tuned coefficient, and its exploration, up for longer.
-            HAS's learners keep TorchRL's default.
-        total_steps: T of Eq. 8, the training budget in env steps.
     """
 
     option_dim: int = 3
     k: int = 3
+    termination: Literal[MODES] = "adaptive"
     discrete: bool = False
-    termination: str = "adaptive"
     eta: float = 1.0
     ell: float = 0.8
-    incentive_sign: int = 1
+    incentive_sign: Literal[-1, 1] = 1
     incentive_in_target: bool = True
     beta_temperature: float = 1.0
-    beta_scale: str = "q_gap"
-    eval_switch: str = "sample"
+    beta_scale: Literal[BETA_SCALES] = "q_gap"
     xi: float = 0.01
-    cut_segments: str = "drop"
-    discriminator_input: str = "displacement"
-    discriminator_learn_std: bool = True
-    low_level_input: str = "state"
-    low_level_alpha: float | None = None
-    low_level_action_scale: float = 0.5
-    low_level_skills: str = "learned"
-    hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
-    gamma_high: float = 0.99
-    gamma_low: float = 0.99
-    tau: float = 0.005
-    lr: float = 3e-4
-    alpha_init: float = 0.1
-    target_entropy: float | None = None
-    total_steps: int = 100_000
+    cut_segments: Literal["drop", "keep"] = "drop"
 
     def validate(self) -> None:
-        """Raises a :class:`~torchrl_has.settings.ConfigError` (a ValueError) naming the
-        first setting whose type (its annotation) or range is wrong."""
-        check_types(self)
         check_positive_int("option_dim", self.option_dim)
         check_positive_int("k", self.k)
-        check_positive_int("total_steps", self.total_steps)
-        check_choice("termination", self.termination, MODES)
         if self.discrete and self.termination == "adaptive":
             raise ConfigError(
                 "termination", self.termination,
@@ -182,35 +133,135 @@ class HASConfig:
         if self.termination == "learned" and not self.discrete:
             raise ConfigError("termination", self.termination,
                               "used with discrete=True: 'learned' is HAS-CO's", related=("discrete",))
-        check_choice("incentive_sign", self.incentive_sign, (-1, 1))
-        check_choice("beta_scale", self.beta_scale, BETA_SCALES)
-        check_choice("eval_switch", self.eval_switch, EVAL_SWITCHES)
-        check_choice("low_level_input", self.low_level_input, LOW_LEVEL_INPUTS)
-        check_choice("low_level_skills", self.low_level_skills, LOW_LEVEL_SKILLS)
-        if self.low_level_skills == "fixed" and self.discrete:
-            raise ConfigError("low_level_skills", "fixed",
-                              "'learned' with discrete=True: a fixed skill reads a continuous "
-                              "option as the action's command", related=("discrete",))
-        check_choice("discriminator_input", self.discriminator_input, INPUT_FORMS)
-        if self.discriminator_input == "displacement" and self.discrete:
-            raise ConfigError("discriminator_input", "displacement",
-                              "one of the other forms with discrete=True: the value of a kept "
-                              "anchored option needs a critic of (s, o, displacement), which "
-                              "HAS-CO's Q(s, .) is not", related=("discrete",))
-        check_choice("cut_segments", self.cut_segments, CUT_SEGMENTS)
-        if self.low_level_alpha is not None:
-            check_range("low_level_alpha", self.low_level_alpha, 0, low_open=True)
-        check_range("low_level_action_scale", self.low_level_action_scale, 0, 1, low_open=True)
         check_range("eta", self.eta, 0, 1)
         check_range("ell", self.ell, 0, 1)
-        for name in ("gamma_high", "gamma_low", "tau"):
-            check_range(name, getattr(self, name), 0, 1, low_open=True)
-        for name in ("lr", "alpha_init", "beta_temperature", "xi"):
-            check_range(name, getattr(self, name), 0, low_open=name != "xi")
-        if not self.hidden:
-            raise ConfigError("hidden", self.hidden, "a non-empty list of layer sizes")
-        for size in self.hidden:
-            check_positive_int("hidden", size)
+        check_range("beta_temperature", self.beta_temperature, 0, low_open=True)
+        check_range("xi", self.xi, 0)
+
+    @property
+    def keeps_options(self) -> bool:
+        """Whether a decision may keep o- (only the adaptive termination's does)."""
+        return self.termination == "adaptive"
+
+    def high_loss_kwargs(self) -> dict:
+        """:class:`~torchrl_has.objectives.HighLevelSACLoss`'s arguments for this scheduler:
+        the Eq. 6 target's beta as the acting termination computes it."""
+        return dict(temperature=self.beta_temperature, keeps_options=self.keeps_options,
+                    gap_scale=GapScale() if self.beta_scale == "q_gap" and self.keeps_options else None)
+
+    def termination_kwargs(self, *, total_steps: int, eval_switch: str = "sample") -> dict:
+        """:class:`~torchrl_has.modules.HASTermination`'s arguments for this scheduler
+        (``total_steps``: T of Eq. 8, the run's budget; ``eval_switch``: ``eval.switch``)."""
+        return dict(mode=self.termination, eta=self.eta, ell=self.ell, incentive_sign=self.incentive_sign,
+                    total_steps=total_steps, temperature=self.beta_temperature, eval_switch=eval_switch)
+
+
+@dataclass
+class LowLevelConfig:
+    """The intra-option policy pi_o (``low_level:`` of the recipe's config).
+
+    Attributes:
+        input: what the intra-option policy and its critic see besides the option:
+            ``"state"`` (the goal-free state, as the discriminator; the low level's reward
+            ignores the goal) or ``"observation"`` (state and goal, the paper's).
+        action_scale: the intra-option policy acts in this fraction of the env's action
+            box, around its centre (1: the whole box, the paper's). It bounds how far a
+            skill moves per step.
+        alpha: ``None``: the low level's entropy coefficient is tuned to SAC's target
+            entropy from ``optim.alpha_init``; a number: it is fixed there (HIDIO's low
+            level uses a fixed 0.01), so the skills' action noise does not grow while the
+            discriminator sharpens.
+        skills: ``"learned"`` (HAS): the intra-option policy is learned on the
+            discriminator's intrinsic reward; ``"fixed"``: a control without the layer of
+            learned skills, the option read as the action's command
+            (:class:`~torchrl_has.modules.FixedSkill`: a[:n] = the scaled box's centre +
+            half-width * o), so no low level or discriminator is built or trained and only
+            the high level learns. Needs continuous options with n at most the action's size.
+    """
+
+    input: Literal[LOW_LEVEL_INPUTS] = "state"
+    action_scale: float = 0.5
+    alpha: float | None = None
+    skills: Literal[LOW_LEVEL_SKILLS] = "learned"
+
+    def validate(self) -> None:
+        check_range("action_scale", self.action_scale, 0, 1, low_open=True)
+        if self.alpha is not None:
+            check_range("alpha", self.alpha, 0, low_open=True)
+
+
+@dataclass
+class DiscriminatorConfig:
+    """The discriminator q_psi (``discriminator:`` of the recipe's config).
+
+    Attributes:
+        input: ``"displacement"`` (s' - s at the option's start: anchored skills, whose kept
+            option holds the place it leads to; the intra-option policy and its critic then
+            also read the state's displacement since the option started, so that their
+            reward is Markov, and the scheduler carries the option's origin),
+            ``"state_difference"`` (s' - s), ``"state"`` (s', the paper's) or
+            ``"state_action"`` (s', a; HIDIO's).
+        learn_std: learn the discriminator's diagonal std (else fixed).
+    """
+
+    input: Literal[INPUT_FORMS] = "displacement"
+    learn_std: bool = True
+
+    def validate(self) -> None:
+        pass
+
+
+@dataclass
+class HASConfig:
+    """Everything a HAS agent reads: its own sections (the ``scheduler``, ``low_level`` and
+    ``discriminator`` that only HAS's variants load) and the shared ``network`` and
+    ``optim``; :meth:`of` takes them from a run's :class:`~torchrl_has.train.TrainConfig`.
+
+    Attributes:
+        eval_switch: ``eval.switch``: ``"sample"``: evaluation switches with probability
+            beta; ``"greedy"``: iff beta > 0.5.
+        total_steps: T of Eq. 8, the training budget in env steps.
+
+    Example:
+        >>> HASConfig(scheduler=SchedulerConfig(option_dim=6), network=NetworkConfig(hidden=(64,))).scheduler.k
+        3
+    """
+
+    scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
+    low_level: LowLevelConfig = field(default_factory=LowLevelConfig)
+    discriminator: DiscriminatorConfig = field(default_factory=DiscriminatorConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    eval_switch: Literal[EVAL_SWITCHES] = "sample"
+    total_steps: int = 100_000
+
+    @classmethod
+    def of(cls, cfg, *, total_steps: int | None = None) -> HASConfig:
+        """The HAS settings of run ``cfg`` (T: its ``collector.total_frames`` unless given)."""
+        return cls(scheduler=cfg.scheduler, low_level=cfg.low_level, discriminator=cfg.discriminator,
+                   network=cfg.network, optim=cfg.optim, eval_switch=cfg.eval.switch,
+                   total_steps=cfg.collector.total_frames if total_steps is None else total_steps)
+
+    def validate(self) -> None:
+        """Raises a :class:`~torchrl_has.settings.ConfigError` (a ValueError) naming the
+        first setting whose type (its annotation) or range is wrong, by its path
+        (``scheduler.k``)."""
+        check_types(self)
+        for name in ("scheduler", "low_level", "discriminator", "network", "optim"):
+            try:
+                getattr(self, name).validate()
+            except ConfigError as err:
+                raise err.within(name) from None
+        check_positive_int("total_steps", self.total_steps)
+        if self.low_level.skills == "fixed" and self.scheduler.discrete:
+            raise ConfigError("low_level.skills", "fixed",
+                              "'learned' with scheduler.discrete=True: a fixed skill reads a continuous "
+                              "option as the action's command", related=("scheduler.discrete",))
+        if self.discriminator.input == "displacement" and self.scheduler.discrete:
+            raise ConfigError("discriminator.input", "displacement",
+                              "one of the other forms with scheduler.discrete=True: the value of a kept "
+                              "anchored option needs a critic of (s, o, displacement), which "
+                              "HAS-CO's Q(s, .) is not", related=("scheduler.discrete",))
 
 
 class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
@@ -235,7 +286,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
     Example:
         >>> from torchrl.data import Bounded
-        >>> agent = HASAgent(HASConfig(option_dim=3), obs_dim=4, state_dim=2,
+        >>> agent = HASAgent(HASConfig(scheduler=SchedulerConfig(option_dim=3)), obs_dim=4, state_dim=2,
         ...                  action_spec=Bounded(-1.0, 1.0, shape=(2,)))
         >>> [type(m).__name__ for m in agent.policy.module]
         ['ObservationNorm', 'DecisionGate', 'HASTermination', 'ProbabilisticActor']
@@ -258,7 +309,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         # built in this order: each part's parameters are drawn from the seeded RNG in turn
         low_input = self._build_norms(obs_dim, state_dim)
         self._build_high_level(obs_dim)
-        low_spec = scaled_box(action_spec, config.low_level_action_scale)
+        low_spec = scaled_box(action_spec, config.low_level.action_scale)
         if self.fixed_skills:
             self._build_fixed_skills(low_spec)
         else:
@@ -271,7 +322,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         input key and size."""
         self.obs_norm = ObservationNorm(obs_dim)
         # goal-free skills: the low level reads the standardised state instead
-        goal_free = self.config.low_level_input == "state"
+        goal_free = self.config.low_level.input == "state"
         self.state_norm = (
             ObservationNorm(state_dim, in_key=_keys.STATE, out_key=_keys.STATE_NORM) if goal_free else None
         )
@@ -297,34 +348,25 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
     def _build_high_level(self, obs_dim: int) -> None:
         """pi_O, the high-level critic and loss, and the termination (HAS-CO: discrete
         options and the termination network)."""
-        config = self.config
-        n, hidden = config.option_dim, tuple(config.hidden)
-        self.option_policy = make_option_policy(obs_dim, n, discrete=config.discrete, hidden=hidden)
-        termination_kwargs = dict(
-            eta=config.eta,
-            ell=config.ell,
-            incentive_sign=config.incentive_sign,
-            total_steps=config.total_steps,
-            temperature=config.beta_temperature,
-            eval_switch=config.eval_switch,
-        )
+        config, scheduler = self.config, self.config.scheduler
+        n, hidden = scheduler.option_dim, tuple(config.network.hidden)
+        self.option_policy = make_option_policy(obs_dim, n, discrete=scheduler.discrete, hidden=hidden)
+        termination_kwargs = scheduler.termination_kwargs(total_steps=config.total_steps,
+                                                          eval_switch=config.eval_switch)
         self.termination_loss = None
-        if config.discrete:
+        if scheduler.discrete:
             self.termination_network = TerminationNetwork(obs_dim, n, hidden)
             self.high_loss = DiscreteHighLevelSACLoss(
                 self.option_policy,
                 make_discrete_critic(obs_dim, n, hidden=hidden),
                 self.termination_network,
                 num_options=n,
-                alpha_init=config.alpha_init,
+                alpha_init=config.optim.alpha_init,
             )
-            self.termination = HASTermination(
-                config.termination, termination_network=self.termination_network,
-                **termination_kwargs,
-            )
-            if config.termination == "learned":
+            self.termination = HASTermination(termination_network=self.termination_network, **termination_kwargs)
+            if scheduler.termination == "learned":
                 self.termination_loss = TerminationLoss(
-                    self.termination_network, self.high_loss, xi=config.xi
+                    self.termination_network, self.high_loss, xi=scheduler.xi
                 )
         else:
             context, context_dim = self._context
@@ -334,25 +376,20 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                             extra_keys=context, extra_dim=context_dim),
                 context_key=context[0] if context else None,
                 # static scheduling never keeps an option at a decision: its V(s') is o+'s
-                keeps_options=config.termination == "adaptive",
-                temperature=config.beta_temperature,
-                gap_scale=(
-                    GapScale() if config.beta_scale == "q_gap" and config.termination == "adaptive" else None
-                ),
-                alpha_init=config.alpha_init,
+                **scheduler.high_loss_kwargs(),
+                alpha_init=config.optim.alpha_init,
             )
             self.termination = HASTermination.from_loss(
-                self.high_loss, config.termination, **termination_kwargs
+                self.high_loss, in_target=scheduler.incentive_in_target, **termination_kwargs
             )
-            if config.incentive_in_target and config.termination == "adaptive":
-                self.high_loss.target_incentive = self.termination.incentive
-        self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_high)
+        self.high_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.optim.gamma_high)
 
     def _build_low_level(self, state_dim: int, action_dim: int, low_spec: Bounded,
                          low_obs_key: str, low_obs_dim: int) -> None:
         """pi_o and its critic and loss on the intrinsic reward; the discriminator q_psi."""
         config = self.config
-        n, hidden = config.option_dim, tuple(config.hidden)
+        low_alpha = config.low_level.alpha
+        n, hidden = config.scheduler.option_dim, tuple(config.network.hidden)
         # anchored skills: the low level's reward depends on the displacement too
         context, context_dim = self._context
         self.intra_policy = make_intra_option_policy(
@@ -366,18 +403,18 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                 extra_keys=[_keys.OPTION, *context], extra_dim=n + context_dim,
             ),
             action_spec=low_spec,
-            alpha_init=config.alpha_init if config.low_level_alpha is None else config.low_level_alpha,
-            fixed_alpha=config.low_level_alpha is not None,
+            alpha_init=config.optim.alpha_init if low_alpha is None else low_alpha,
+            fixed_alpha=low_alpha is not None,
         )
-        self.low_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma_low)
+        self.low_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.optim.gamma_low)
         self.discriminator = OptionDiscriminator(
             state_dim,
             n,
-            input_form=config.discriminator_input,
+            input_form=config.discriminator.input,
             action_dim=action_dim,
-            discrete=config.discrete,
+            discrete=config.scheduler.discrete,
             hidden=hidden,
-            learn_std=config.discriminator_learn_std,
+            learn_std=config.discriminator.learn_std,
         )
         self.intrinsic_reward = IntrinsicReward(self.discriminator)
         self.discriminator_loss = DiscriminatorLoss(self.discriminator)
@@ -385,10 +422,10 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
     def _build_fixed_skills(self, low_spec: Bounded) -> None:
         """The control without learned skills: pi_o is :class:`FixedSkill`, and the high
         level (with HAS-CO's termination, were it discrete) is the only learner."""
-        n = self.config.option_dim
+        n = self.config.scheduler.option_dim
         if n > low_spec.shape[-1]:
-            raise ConfigError("option_dim", n, f"at most the action's size ({low_spec.shape[-1]}) "
-                              "with low_level_skills='fixed'", related=("low_level_skills",))
+            raise ConfigError("scheduler.option_dim", n, f"at most the action's size ({low_spec.shape[-1]}) "
+                              "with low_level.skills='fixed'", related=("low_level.skills",))
         self.intra_policy = FixedSkill(n, low_spec)
         self.low_loss = self.discriminator = self.intrinsic_reward = self.discriminator_loss = None
 
@@ -407,12 +444,12 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             self.termination, *self._displacement_modules("active"), self.intra_policy,
         )
         updater = ForeachSoftUpdate if fast else SoftUpdate
-        self.target_updaters = {name: updater(loss, tau=config.tau) for name, loss in losses.items()}
-        self.optimizers = {name: adam(loss.parameters(), config.lr) for name, loss in losses.items()}
+        self.target_updaters = {name: updater(loss, tau=config.optim.tau) for name, loss in losses.items()}
+        self.optimizers = {name: adam(loss.parameters(), config.optim.lr) for name, loss in losses.items()}
         if self.discriminator is not None:
-            self.optimizers["discriminator"] = adam(self.discriminator.parameters(), config.lr)
+            self.optimizers["discriminator"] = adam(self.discriminator.parameters(), config.optim.lr)
         if self.termination_loss is not None:
-            self.optimizers["termination"] = adam(self.termination_network.parameters(), config.lr)
+            self.optimizers["termination"] = adam(self.termination_network.parameters(), config.optim.lr)
         # the loss modules stay the reference (and the HAS-CO discrete high level's path)
         self._low_forward = None if self.low_loss is None else (
             FastSACLoss(self.low_loss) if fast else self.low_loss)
@@ -424,19 +461,20 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
     def _builder(self, config: HASConfig) -> TransitionBuilder:
         # relabelling finds an episode's end by its cut segment: marked, the buffer drops it
-        cut = "mark" if self._segment_goals and config.cut_segments == "drop" else config.cut_segments
-        return TransitionBuilder(config.k, segment_goals=self._segment_goals, cut_segments=cut)
+        scheduler = config.scheduler
+        cut = "mark" if self._segment_goals and scheduler.cut_segments == "drop" else scheduler.cut_segments
+        return TransitionBuilder(scheduler.k, segment_goals=self._segment_goals, cut_segments=cut)
 
     @property
     def fixed_skills(self) -> bool:
         """The control without learned skills (``low_level_skills="fixed"``)."""
-        return self.config.low_level_skills == "fixed"
+        return self.config.low_level.skills == "fixed"
 
     @property
     def anchored(self) -> bool:
         """Anchored skills (``discriminator_input="displacement"``): the env must carry the
         option's origin (``OptionScheduler(..., origin_key="state")``)."""
-        return self.config.discriminator_input == "displacement"
+        return self.config.discriminator.input == "displacement"
 
     def _displacement_modules(self, of: str) -> list:
         if self.displacement is None:
@@ -519,11 +557,11 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
     def buffer_capacity(self, name: str, size: int, batch_size: int) -> int:
         """The high level stores one transition per decision (every ``k`` env steps)."""
-        return max(size // self.config.k, batch_size) if name == "high" else size
+        return max(size // self.config.scheduler.k, batch_size) if name == "high" else size
 
     def relabel_drops_cut(self, name: str) -> bool:
         """The dropped cut segments reach the high-level buffer marked (``segment_goals``)."""
-        return name == "high" and self.config.cut_segments == "drop"
+        return name == "high" and self.config.scheduler.cut_segments == "drop"
 
     def step_metrics(self) -> dict[str, float]:
         return {"has/incentive": self.termination.incentive()}
@@ -586,15 +624,17 @@ def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int, rewar
                  max_episode_steps: int | None = None):
     """The task's env with the HAS scheduler transform appended."""
     env = make_env(task, seed=seed, num_envs=num_envs, reward=reward, max_episode_steps=max_episode_steps)
+    scheduler = agent.scheduler
     # anchored skills: the env carries each option's origin state too
-    origin = _keys.STATE if agent.discriminator_input == "displacement" else None
-    env.append_transform(OptionScheduler(agent.option_dim, agent.k, discrete=agent.discrete, origin_key=origin))
+    origin = _keys.STATE if agent.discriminator.input == "displacement" else None
+    env.append_transform(OptionScheduler(scheduler.option_dim, scheduler.k, discrete=scheduler.discrete,
+                                         origin_key=origin))
     return env
 
 
 def _make_env(cfg, *, seed: int, num_envs: int):
-    return make_has_env(cfg.task, cfg.agent, seed=seed, num_envs=num_envs, reward=cfg.reward,
-                        max_episode_steps=cfg.max_episode_steps)
+    return make_has_env(cfg.env.task, HASConfig.of(cfg), seed=seed, num_envs=num_envs, reward=cfg.env.reward,
+                        max_episode_steps=cfg.env.max_episode_steps)
 
 
 def build_has_agent(config: HASConfig, env, *, segment_goals: bool = False) -> HASAgent:
@@ -605,8 +645,14 @@ def build_has_agent(config: HASConfig, env, *, segment_goals: bool = False) -> H
 
 
 def _make_agent(cfg, env) -> HASAgent:
-    return build_has_agent(cfg.agent, env, segment_goals=cfg.her.enabled)
+    return build_has_agent(HASConfig.of(cfg), env, segment_goals=cfg.her.enabled)
 
 
-register(Algorithm("has", make_env=_make_env, make_agent=_make_agent, validate=check_only_sac_settings,
-                   settings="agent"))
+def _validate(cfg) -> None:
+    check_only_sac_settings(cfg)
+    HASConfig.of(cfg).validate()
+
+
+register(Algorithm("has", make_env=_make_env, make_agent=_make_agent, validate=_validate,
+                   sections={"scheduler": SchedulerConfig, "low_level": LowLevelConfig,
+                             "discriminator": DiscriminatorConfig}))

@@ -21,6 +21,7 @@ HIRO), where the HAS comparison does not fix them (networks 2 x 256, batch
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
@@ -120,7 +121,7 @@ class HIROConfig:
     """
 
     c: int = 10
-    subgoal_space: str = "auto"
+    subgoal_space: Literal[SUBGOAL_SPACES] = "auto"
     subgoal_scale: float = 0.15
     correction: bool = True
     candidates: int = 10
@@ -148,7 +149,6 @@ class HIROConfig:
     def validate(self) -> None:
         check_types(self)
         check_positive_int("c", self.c)
-        check_choice("subgoal_space", self.subgoal_space, SUBGOAL_SPACES)
         check_positive_int("candidates", self.candidates, minimum=2)
         for name in ("subgoal_scale", "actor_lr", "critic_lr", "adjacency_resolution", "adjacency_lr"):
             check_range(name, getattr(self, name), 0, low_open=True)
@@ -361,16 +361,16 @@ def make_hiro_env(task: str, hiro: HIROConfig, *, seed: int, num_envs: int, rewa
 
 
 def _make_env(cfg, *, seed: int, num_envs: int):
-    return make_hiro_env(cfg.task, cfg.hiro, seed=seed, num_envs=num_envs, reward=cfg.reward,
-                         max_episode_steps=cfg.max_episode_steps)
+    return make_hiro_env(cfg.env.task, cfg.hiro, seed=seed, num_envs=num_envs, reward=cfg.env.reward,
+                         max_episode_steps=cfg.env.max_episode_steps)
 
 
 def _make_agent(cfg, env) -> HIROAgent:
     spec = env.observation_spec
     return HIROAgent(cfg.hiro, obs_dim=spec[_keys.OBSERVATION].shape[-1], state_dim=spec[_keys.STATE].shape[-1],
                      action_spec=env.full_action_spec[_keys.ACTION],
-                     indices=subgoal_indices(cfg.task, cfg.hiro.subgoal_space),
-                     hidden=cfg.agent.hidden, tau=cfg.agent.tau)
+                     indices=subgoal_indices(cfg.env.task, cfg.hiro.subgoal_space),
+                     hidden=cfg.network.hidden, tau=cfg.optim.tau)
 
 
 def _validate(cfg) -> None:
@@ -380,9 +380,9 @@ def _validate(cfg) -> None:
                           "learn without hindsight relabelling)", related=("algorithm",))
     try:
         cfg.hiro.validate()
-        subgoal_indices(cfg.task, cfg.hiro.subgoal_space)
+        subgoal_indices(cfg.env.task, cfg.hiro.subgoal_space)
     except ConfigError as err:
         raise err.within("hiro") from None
 
 
-register(Algorithm("hiro", make_env=_make_env, make_agent=_make_agent, validate=_validate, settings="hiro"))
+register(Algorithm("hiro", make_env=_make_env, make_agent=_make_agent, validate=_validate, sections={"hiro": HIROConfig}))

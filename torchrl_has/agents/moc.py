@@ -367,8 +367,8 @@ class MOCAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
 def _make_env(cfg, *, seed: int, num_envs: int):
     """Option-critic: a decision (termination, then maybe a new option) at every step."""
-    env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
-                   max_episode_steps=cfg.max_episode_steps)
+    env = make_env(cfg.env.task, seed=seed, num_envs=num_envs, reward=cfg.env.reward,
+                   max_episode_steps=cfg.env.max_episode_steps)
     env.append_transform(OptionScheduler(cfg.moc.num_options, k=1, discrete=True))
     return env
 
@@ -376,7 +376,7 @@ def _make_env(cfg, *, seed: int, num_envs: int):
 def _make_agent(cfg, env) -> MOCAgent:
     spec = env.observation_spec
     return MOCAgent(cfg.moc, obs_dim=spec[_keys.OBSERVATION].shape[-1], state_dim=spec[_keys.STATE].shape[-1],
-                    action_spec=env.full_action_spec[_keys.ACTION], hidden=cfg.agent.hidden)
+                    action_spec=env.full_action_spec[_keys.ACTION], hidden=cfg.network.hidden)
 
 
 def _validate(cfg) -> None:
@@ -386,4 +386,4 @@ def _validate(cfg) -> None:
                           "has no replay buffer to relabel)", related=("algorithm",))
 
 
-register(Algorithm("moc", make_env=_make_env, make_agent=_make_agent, validate=_validate, settings="moc"))
+register(Algorithm("moc", make_env=_make_env, make_agent=_make_agent, validate=_validate, sections={"moc": MOCConfig}))

@@ -28,7 +28,7 @@ from torchrl_has.modules._nets import NormalHead
 
 @dataclass
 class SACConfig:
-    """Flat SAC settings (shared names with :class:`~torchrl_has.agents.has.HASConfig`)."""
+    """Flat SAC settings (a run takes them from its ``network`` and ``optim`` sections)."""
 
     hidden: tuple[int, ...] = field(default_factory=lambda: (256, 256))
     gamma: float = 0.99
@@ -120,17 +120,17 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
 def _make_env(cfg, *, seed: int, num_envs: int):
     """SACR: the action repeated ``action_repeat`` env steps, rewards summed."""
-    env = make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
-                   max_episode_steps=cfg.max_episode_steps)
+    env = make_env(cfg.env.task, seed=seed, num_envs=num_envs, reward=cfg.env.reward,
+                   max_episode_steps=cfg.env.max_episode_steps)
     if cfg.action_repeat > 1:
         env.append_transform(FrameSkipTransform(cfg.action_repeat))
     return env
 
 
 def _make_agent(cfg, env) -> FlatSACAgent:
-    a = cfg.agent
-    sac = SACConfig(hidden=tuple(a.hidden), gamma=a.gamma_low, tau=a.tau, lr=a.lr,
-                    alpha_init=a.alpha_init, target_entropy=a.target_entropy)
+    optim = cfg.optim
+    sac = SACConfig(hidden=tuple(cfg.network.hidden), gamma=optim.gamma_low, tau=optim.tau, lr=optim.lr,
+                    alpha_init=optim.alpha_init, target_entropy=optim.target_entropy)
     return FlatSACAgent(sac, env.observation_spec[_keys.OBSERVATION].shape[-1], env.full_action_spec[_keys.ACTION])
 
 

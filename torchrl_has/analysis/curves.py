@@ -279,11 +279,17 @@ def config_label(keys: Sequence[str], *, names: dict[str, str] | None = None) ->
     short = {"scheduler.option_dim": "dim", "scheduler.k": "step"}
     short.update(names or {})
 
+    from torchrl_has.train.config import algorithm_sections
+
+    own_sections = set(algorithm_sections())
+
     def label(run: RunLog) -> str:
         parts = [run.variant]
         for key in keys:
             if run.config.get("algorithm") == "sac" and key.startswith(_HAS_ONLY):
                 continue  # flat SAC has no options, skills or scheduler: no such setting
+            if key.split(".")[0] in own_sections and key.split(".")[0] not in run.config and run.config:
+                continue  # another algorithm's section: the run has none
             value = run.config
             for part in key.split("."):
                 value = value.get(part) if isinstance(value, dict) else None

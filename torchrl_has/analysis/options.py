@@ -171,14 +171,16 @@ def sample_options(
 
     Example:
         >>> from torchrl.data import Bounded
-        >>> from torchrl_has.agents.has import HASAgent, HASConfig
-        >>> agent = HASAgent(HASConfig(option_dim=3, hidden=(8,)), obs_dim=4, state_dim=2,
+        >>> from torchrl_has.agents.has import HASAgent, HASConfig, SchedulerConfig
+        >>> from torchrl_has.config import NetworkConfig
+        >>> agent = HASAgent(HASConfig(SchedulerConfig(option_dim=3), network=NetworkConfig(hidden=(8,))),
+        ...                  obs_dim=4, state_dim=2,
         ...                  action_spec=Bounded(-1.0, 1.0, shape=(2,)))
         >>> sample_options(agent, 5).shape
         torch.Size([5, 3])
     """
     _require_options(agent)
-    n, discrete = agent.config.option_dim, agent.config.discrete
+    n, discrete = agent.config.scheduler.option_dim, agent.config.scheduler.discrete
     if source == "uniform":
         if discrete:
             index = torch.randint(n, (n_options,), generator=generator)
@@ -344,7 +346,7 @@ def option_trajectories(
     """Holds each of ``n_options`` options for ``steps`` env steps from one start state.
 
     Args:
-        cfg: the run's :class:`~torchrl_has.train.TrainConfig` (its ``task``).
+        cfg: the run's :class:`~torchrl_has.train.TrainConfig` (its ``env.task``).
         agent: the trained :class:`~torchrl_has.agents.has.HASAgent`.
         n_options: number of options (the paper: 10,000).
         steps: env steps each option is held (the paper: k = 6).
@@ -362,15 +364,16 @@ def option_trajectories(
         every path starting at the same point.
 
     Example:
-        >>> from torchrl_has.agents.has import HASConfig
-        >>> from torchrl_has.train import TrainConfig, make_agent, make_train_env
-        >>> cfg = TrainConfig(task="PointMass", agent=HASConfig(option_dim=2, hidden=(8,)))
+        >>> from torchrl_has.agents.has import SchedulerConfig
+        >>> from torchrl_has.train import EnvConfig, NetworkConfig, TrainConfig, make_agent, make_train_env
+        >>> cfg = TrainConfig(env=EnvConfig(task="PointMass"), scheduler=SchedulerConfig(option_dim=2),
+        ...                   network=NetworkConfig(hidden=(8,)))
         >>> agent = make_agent(make_train_env(cfg, seed=0, num_envs=1), cfg)
         >>> option_trajectories(cfg, agent, n_options=50, steps=3).paths.shape
         (50, 4, 2)
     """
     _require_options(agent)
-    task = _canonical_task(cfg.task)
+    task = _canonical_task(cfg.env.task)
     if steps < 1 or n_options < 1 or chunk < 1:
         raise ValueError(f"steps, n_options and chunk must be >= 1, got {steps}, {n_options}, {chunk}")
     start_time = time.perf_counter()
@@ -407,7 +410,7 @@ def option_trajectories(
         paths=_project(positions, task, plane),
         plane=plane,
         source=source,
-        discrete=agent.config.discrete,
+        discrete=agent.config.scheduler.discrete,
         goal=batcher.goal,
         seed=seed,
         seconds=time.perf_counter() - start_time,
@@ -456,16 +459,16 @@ def goal_shift(
     moves its end point by :attr:`GoalShift.shift`.
 
     Example:
-        >>> from torchrl_has.agents.has import HASConfig
-        >>> from torchrl_has.train import TrainConfig, make_agent, make_train_env
-        >>> cfg = TrainConfig(task="PointMass", agent=HASConfig(option_dim=2, hidden=(8,),
-        ...                   low_level_input="state"))
+        >>> from torchrl_has.agents.has import LowLevelConfig, SchedulerConfig
+        >>> from torchrl_has.train import EnvConfig, NetworkConfig, TrainConfig, make_agent, make_train_env
+        >>> cfg = TrainConfig(env=EnvConfig(task="PointMass"), scheduler=SchedulerConfig(option_dim=2),
+        ...                   low_level=LowLevelConfig(input="state"), network=NetworkConfig(hidden=(8,)))
         >>> agent = make_agent(make_train_env(cfg, seed=0, num_envs=1), cfg)
         >>> float(goal_shift(cfg, agent, n_options=20, steps=2).shift.max())
         0.0
     """
     _require_options(agent)
-    task = _canonical_task(cfg.task)
+    task = _canonical_task(cfg.env.task)
     if n_goals < 2:
         raise ValueError(f"n_goals must be >= 2 (a shift needs two goals), got {n_goals}")
     goals = []
@@ -662,9 +665,10 @@ def task_path(
         goal: places the goal by hand (the paper puts it away from the arm's start).
 
     Example:
-        >>> from torchrl_has.agents.has import HASConfig
-        >>> from torchrl_has.train import TrainConfig, make_agent, make_train_env
-        >>> cfg = TrainConfig(task="PointMass", agent=HASConfig(option_dim=2, hidden=(8,)))
+        >>> from torchrl_has.agents.has import SchedulerConfig
+        >>> from torchrl_has.train import EnvConfig, NetworkConfig, TrainConfig, make_agent, make_train_env
+        >>> cfg = TrainConfig(env=EnvConfig(task="PointMass"), scheduler=SchedulerConfig(option_dim=2),
+        ...                   network=NetworkConfig(hidden=(8,)))
         >>> agent = make_agent(make_train_env(cfg, seed=0, num_envs=1), cfg)
         >>> p = task_path(cfg, agent, seed=0)
         >>> p.path.shape[0] == len(p.options) + 1
@@ -680,8 +684,8 @@ def task_path(
             rollout = run_episode(env, agent.policy, episode_limit(env), goal=goal)
     finally:
         env.close()
-    return task_path_from_rollout(rollout, cfg.task, plane=plane,
-                                  discrete=agent.config.discrete, seed=seed)
+    return task_path_from_rollout(rollout, cfg.env.task, plane=plane,
+                                  discrete=agent.config.scheduler.discrete, seed=seed)
 
 
 # --- figures -----------------------------------------------------------------------------------

@@ -188,11 +188,11 @@ class PointMassRenderer:
 def make_renderer(cfg, env, *, width: int = 480, height: int = 360, camera=None,
                   color_mode: str = "wheel"):
     """The renderer for the run's task: MuJoCo for Fetch, matplotlib for the toy."""
-    task = _canonical_task(cfg.task)
+    task = _canonical_task(cfg.env.task)
     if task in FETCH_TASKS:
         return FetchRenderer(env, width, height, camera)
     if is_point_mass(task):
-        return PointMassRenderer(env, width, height, color_mode, cfg.agent.discrete)
+        return PointMassRenderer(env, width, height, color_mode, cfg.scheduler is not None and cfg.scheduler.discrete)
     raise ValueError(f"no renderer for task {task!r}")
 
 

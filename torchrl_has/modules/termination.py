@@ -287,16 +287,24 @@ class HASTermination(TensorDictModuleBase):
         self._set_io_keys()
 
     @classmethod
-    def from_loss(cls, loss, mode: str = "adaptive", **kwargs) -> HASTermination:
-        """Builds the termination on the online twin critics of a high-level SAC loss."""
+    def from_loss(cls, loss, mode: str = "adaptive", *, in_target: bool = False, **kwargs) -> HASTermination:
+        """Builds the termination on the online twin critics of a high-level SAC loss.
+
+        ``in_target``: the loss's Eq. 6 target takes this termination's incentive
+        (``loss.target_incentive``), so its beta is the acting beta_eta (adaptive mode only:
+        the others' target never keeps an option).
+        """
         kwargs.setdefault("gap_scale", getattr(loss, "gap_scale", None))
         kwargs.setdefault("context_key", getattr(loss, "context_key", None))
-        return cls(
+        termination = cls(
             mode,
             critic=loss.qvalue_network,
             critic_params=loss.qvalue_network_params,
             **kwargs,
         )
+        if in_target and mode == "adaptive":
+            loss.target_incentive = termination.incentive
+        return termination
 
     def beta_temperature(self) -> torch.Tensor | float:
         """tau, times the running gap scale c when there is one."""

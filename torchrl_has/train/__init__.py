@@ -17,14 +17,26 @@ coefficients, both replay buffers, the transition builder's kept steps, the coll
 counters and current env step, the toy env's internal state, the global step and every RNG,
 so that on the CPU a resumed run produces the same metrics as an uninterrupted one.
 
-The parts: :mod:`~torchrl_has.train.config` (the settings), :mod:`~torchrl_has.train.factories`
+The parts: :mod:`~torchrl_has.train.config` (the settings, in the sections of
+:mod:`torchrl_has.config` and of each agent file), :mod:`~torchrl_has.train.factories`
 (envs, agent and buffers of a run), :mod:`~torchrl_has.train.state` (RNG and env state) and
 :mod:`~torchrl_has.train.trainer` (the loop).
 """
 
 from torchrl_has.agents import make_has_env, make_hiro_env
 from torchrl_has.checkpoint import CHECKPOINT
-from torchrl_has.train.config import EVAL_SEED_OFFSET, HER_STRATEGIES, HERConfig, TrainConfig, config_from_dict
+from torchrl_has.config import (
+    CheckpointConfig,
+    CollectorConfig,
+    EnvConfig,
+    EvalConfig,
+    HER_STRATEGIES,
+    HERConfig,
+    NetworkConfig,
+    OptimConfig,
+    ReplayBufferConfig,
+)
+from torchrl_has.train.config import EVAL_SEED_OFFSET, RETIRED, TrainConfig, config_from_dict
 from torchrl_has.train.factories import FETCH_EPISODE_STEPS, episode_limit, make_agent, make_buffer, make_train_env
 from torchrl_has.train.state import rng_state, seed_everything, set_rng_state
 from torchrl_has.train.trainer import (
@@ -40,7 +52,9 @@ from torchrl_has.train.trainer import (
 
 __all__ = [
     "CHECKPOINT", "CHECKPOINT_VERSION", "EVAL_SEED_OFFSET", "FETCH_EPISODE_STEPS", "HER_STRATEGIES",
-    "HERConfig", "POLICY_FILE", "TrainConfig", "Trainer", "TrainingDiverged", "TrainingStopped",
+    "CheckpointConfig", "CollectorConfig", "EnvConfig", "EvalConfig", "HERConfig", "NetworkConfig",
+    "OptimConfig", "POLICY_FILE", "RETIRED", "ReplayBufferConfig", "TrainConfig", "Trainer", "TrainingDiverged",
+    "TrainingStopped",
     "batch_metrics", "config_from_dict", "episode_limit", "load_trained", "make_agent", "make_buffer",
     "make_has_env", "make_hiro_env", "make_train_env", "rng_state", "seed_everything", "set_rng_state",
     "train",

@@ -1,25 +1,39 @@
-"""The settings of a training run: :class:`TrainConfig` and the hindsight relabelling's
-:class:`HERConfig` (each algorithm's own settings are in its agent file)."""
+"""The settings of a training run: :class:`TrainConfig`, nested as the recipe's config is
+(``recipes/config.yaml``; each key of it is a field path here), and the settings retired
+from it.
+
+The shared sections are in :mod:`torchrl_has.config`; each algorithm's own sections are in
+its agent file (HAS's ``scheduler``, ``low_level`` and ``discriminator``, HIRO's ``hiro``,
+...) and named in its registry entry (:attr:`~torchrl_has.agents.Algorithm.sections`): a
+run holds those of its algorithm and ``None`` for the others.
+"""
 
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from torchrl.data.replay_buffers.her import HindsightStrategy
-
-from torchrl_has.agents import ALGORITHMS, AdInfoConfig, HASConfig, HIROConfig, MOCConfig
-from torchrl_has.collectors import COLLECTOR_KINDS
-from torchrl_has.data import her_ratio
+from torchrl_has.agents import ALGORITHMS, AdInfoConfig, HIROConfig, MOCConfig
+from torchrl_has.agents.has import DiscriminatorConfig, LowLevelConfig, SchedulerConfig
+from torchrl_has.config import (
+    HER_STRATEGIES,
+    SECTIONS,
+    CheckpointConfig,
+    CollectorConfig,
+    EnvConfig,
+    EvalConfig,
+    HERConfig,
+    NetworkConfig,
+    OptimConfig,
+    ReplayBufferConfig,
+)
 from torchrl_has.envs import check_reward
 from torchrl_has.modules._nets import check_positive_int
-from torchrl_has.settings import ConfigError, check_choice, check_range, check_types
+from torchrl_has.settings import ConfigError, check_choice, check_range, check_types, from_dict
 
 # the evaluation env's seed is the run's plus this
 EVAL_SEED_OFFSET = 10_000
-HER_STRATEGIES = tuple(s.value for s in HindsightStrategy)
 
 
 @dataclass(frozen=True)
@@ -108,177 +122,104 @@ def drop_retired(values: dict, names: dict[str, str] | None = None) -> dict:
 
 
 @dataclass
-class HERConfig:
-    """Hindsight goal relabelling (:class:`~torchrl_has.data.GoalRelabelBuffer`).
-
-    Off by default: the paper's variants do not relabel.
-
-    Attributes:
-        enabled: relabel the flat SAC buffer, or HAS's high-level buffer (the level that
-            sees the env reward).
-        ratio: share of each sampled batch that is relabelled (``None``: 0.8; the HER
-            paper's k relabels per transition are a share k / (k + 1)).
-        strategy: where goals come from: ``"future"`` (a later step of the same episode),
-            ``"final"``, ``"episode"`` or ``"random"`` (TorchRL's strategies).
-    """
-
-    enabled: bool = False
-    ratio: float | None = None
-    strategy: str = "future"
-
-    @property
-    def share(self) -> float:
-        return her_ratio(self.ratio)
-
-    def validate(self) -> None:
-        check_types(self)
-        if self.ratio is not None:
-            check_range("ratio", self.ratio, 0, 1)
-        check_choice("strategy", self.strategy, HER_STRATEGIES)
-
-
-@dataclass
 class TrainConfig:
-    """A training run. ``agent.total_steps`` (T of Eq. 8) is set to ``total_frames``.
+    """A training run, in the sections of the recipe's config.
 
     Attributes:
-        task: a task of :data:`torchrl_has.envs.TASKS`.
-        reward: ``"goal"`` (the sparse goal reward, the first reading of the paper's
-            Sec. 4.1) or ``"contact"`` (also no penalty on steps that move the object: the
-            sentence read literally; object tasks, without hindsight relabelling); see
-            :class:`~torchrl_has.transforms.ObjectContactReward`.
-        max_episode_steps: the episode's time limit in env steps (``None``: the task's, 50 on
-            Fetch). With the option step ``k`` not dividing it, an episode's last segment is
-            shorter than ``k``; 51 with ``k = 3`` gives every segment ``k`` steps, as SACR's
-            repeat of its last action does at the 50-step limit.
         seed: seeds torch, numpy, python and the envs.
-        algorithm: ``"has"``, ``"sac"`` (flat SAC; SACR with ``action_repeat > 1``) or
-            ``"hiro"`` (HIRO; HRAC with ``hiro.adjacency``), ``"moc"`` (MOC) or
-            ``"adinfo"`` (adInfoHRL).
-        action_repeat: each flat-SAC action is repeated this many env steps (SACR).
-        total_frames: env steps of training (the same budget for every algorithm).
-        frames_per_batch: env steps per collector batch (all envs together).
-        num_envs: envs stepped together by the collector (per worker).
-        collector_kind: ``"single"`` (TorchRL's ``Collector``, in this process),
-            ``"multi_sync"`` or ``"multi_async"`` (``MultiSyncCollector`` /
-            ``MultiAsyncCollector``, ``collector_workers`` processes), or ``"ray"``
-            (``RayCollector``, ``collector_workers`` Ray actors); see
-            :mod:`torchrl_has.collectors`.
-        collector_workers: worker processes (actors) of the other kinds (1 for ``single``).
-        collector_ray_address: the Ray cluster of ``collector_kind="ray"`` (``"auto"``:
-            this machine's; ``None``: a local one for the run).
-        warmup_frames: env steps collected before the first update.
-        low_updates_per_frame: updates of the low level (flat SAC: of SAC) per env step.
-        high_updates_per_frame, discriminator_updates_per_frame: the other HAS learners'.
-        batch_size: replay sample size of every learner.
-        buffer_size: low-level (and flat) buffer capacity in transitions; the high level
-            keeps ``buffer_size // k``.
-        eval_interval: evaluate every this many collector iterations (and at the end).
-        eval_episodes: deterministic episodes per evaluation (the paper: 20).
-        eval_envs: envs of the evaluation env.
-        checkpoint_interval: checkpoint every this many iterations (0: only at the end
-            and when stopped).
-        agent: the :class:`HASConfig` (flat SAC takes ``hidden``, ``lr``, ``gamma_low``,
-            ``tau`` and ``alpha_init`` from it).
-        her: hindsight goal relabelling (:class:`HERConfig`; off by default).
-        hiro: HIRO's and HRAC's settings (:class:`~torchrl_has.agents.hiro.HIROConfig`).
-        moc: MOC's settings (:class:`~torchrl_has.agents.moc.MOCConfig`).
-        adinfo: adInfoHRL's settings (:class:`~torchrl_has.agents.adinfo.AdInfoConfig`).
+        algorithm: a registered algorithm (:data:`~torchrl_has.agents.ALGORITHMS`):
+            ``"has"``, ``"sac"`` (flat SAC; SACR with ``action_repeat > 1``), ``"hiro"``
+            (HIRO; HRAC with ``hiro.adjacency``), ``"moc"`` (MOC) or ``"adinfo"`` (adInfoHRL).
+        action_repeat: each flat-SAC action is repeated this many env steps (SACR), with
+            TorchRL's ``FrameSkipTransform`` (which runs the repeat past an episode's end:
+            Fetch's 50-step episode takes 51 env steps at 3).
+        env, collector, replay_buffer, optim, network, her, checkpoint, eval: the shared
+            sections (:mod:`torchrl_has.config`).
+        scheduler, low_level, discriminator: HAS's own sections
+            (:mod:`torchrl_has.agents.has`); hiro: HIRO's and HRAC's; moc: MOC's; adinfo:
+            adInfoHRL's. ``None`` unless they are the run's algorithm's, whose missing ones
+            take their defaults.
+
+    Example:
+        >>> cfg = TrainConfig(env=EnvConfig(task="PointMass"), scheduler=SchedulerConfig(k=5))
+        >>> cfg.scheduler.k, cfg.low_level.input, cfg.hiro
+        (5, 'state', None)
     """
 
-    task: str = "FetchReach"
-    reward: str = "goal"
-    max_episode_steps: int | None = None
     seed: int = 0
     algorithm: str = "has"
     action_repeat: int = 1
-    total_frames: int = 10_000
-    frames_per_batch: int = 50
-    num_envs: int = 1
-    collector_kind: str = "single"
-    collector_workers: int = 1
-    collector_ray_address: str | None = None
-    warmup_frames: int = 1_000
-    low_updates_per_frame: float = 0.5
-    high_updates_per_frame: float = 0.25
-    discriminator_updates_per_frame: float = 0.25
-    batch_size: int = 256
-    buffer_size: int = 200_000
-    eval_interval: int = 20
-    eval_episodes: int = 20
-    eval_envs: int = 1
-    checkpoint_interval: int = 50
-    agent: HASConfig = field(default_factory=HASConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    replay_buffer: ReplayBufferConfig = field(default_factory=ReplayBufferConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
     her: HERConfig = field(default_factory=HERConfig)
-    hiro: HIROConfig = field(default_factory=HIROConfig)
-    moc: MOCConfig = field(default_factory=MOCConfig)
-    adinfo: AdInfoConfig = field(default_factory=AdInfoConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    scheduler: SchedulerConfig | None = None
+    low_level: LowLevelConfig | None = None
+    discriminator: DiscriminatorConfig | None = None
+    hiro: HIROConfig | None = None
+    moc: MOCConfig | None = None
+    adinfo: AdInfoConfig | None = None
+
+    def __post_init__(self) -> None:
+        # the run's algorithm's own sections, at their defaults where not given; another
+        # algorithm's at its defaults says nothing (dataclasses.replace of the algorithm)
+        if not (isinstance(self.algorithm, str) and self.algorithm in ALGORITHMS):
+            return
+        for name, owner in algorithm_sections().items():
+            value, cls = getattr(self, name), ALGORITHMS[owner].sections[name]
+            if owner == self.algorithm and value is None:
+                setattr(self, name, cls())
+            elif owner != self.algorithm and value == cls():
+                setattr(self, name, None)
 
     def validate(self) -> None:
         """Raises a :class:`~torchrl_has.settings.ConfigError` (a ValueError) naming the
-        setting to change (``agent.lr``, ``her.ratio`` for nested ones), before any work
-        starts: first every field's type (its annotation), then its range."""
+        setting to change by its key in the recipe's config (``optim.lr``), before any work
+        starts: first every field's type (its annotation), then its range, then the
+        settings that cannot go together."""
         check_types(self)
-        from torchrl_has.envs import _canonical_task
-
-        _canonical_task(self.task)
-        check_reward(self.reward, self.task)
-        if self.max_episode_steps is not None:
-            check_positive_int("max_episode_steps", self.max_episode_steps)
         check_choice("algorithm", self.algorithm, tuple(ALGORITHMS))
         # numpy seeds are 32-bit, and the evaluation env takes seed + 10000
         check_range("seed", self.seed, 0, 2**32 - 1 - EVAL_SEED_OFFSET)
-        for name in ("total_frames", "frames_per_batch", "num_envs", "batch_size",
-                     "buffer_size", "eval_interval", "eval_episodes", "eval_envs",
-                     "action_repeat", "collector_workers"):
-            check_positive_int(name, getattr(self, name))
-        check_choice("collector_kind", self.collector_kind, COLLECTOR_KINDS)
-        if self.collector_kind == "single" and self.collector_workers != 1:
-            raise ConfigError("collector_workers", self.collector_workers,
-                              "1 with collector_kind='single' (multi_sync, multi_async and ray "
-                              "run workers)", related=("collector_kind",))
-        if self.collector_ray_address is not None and self.collector_kind != "ray":
-            raise ConfigError("collector_ray_address", self.collector_ray_address,
-                              "null unless collector_kind='ray'", related=("collector_kind",))
-        check_positive_int("warmup_frames", self.warmup_frames, minimum=0)
-        check_positive_int("checkpoint_interval", self.checkpoint_interval, minimum=0)
-        # what this algorithm cannot take together with the other settings
-        ALGORITHMS[self.algorithm].validate(self)
-        if self.collector_frames_per_batch % self.num_envs:
-            raise ConfigError("num_envs", self.num_envs,
-                              f"a divisor of frames_per_batch / action_repeat "
-                              f"({self.collector_frames_per_batch}): a multiple of num_envs is "
-                              "collected per batch", related=("frames_per_batch", "action_repeat"))
-        if (self.collector_kind == "multi_sync"
-                and self.collector_frames_per_batch % (self.collector_workers * self.num_envs)):
-            raise ConfigError("collector_workers", self.collector_workers,
-                              f"a number that, times num_envs, divides frames_per_batch / "
-                              f"action_repeat ({self.collector_frames_per_batch}): multi_sync "
-                              "collects an equal share from every worker's envs",
-                              related=("num_envs", "frames_per_batch", "collector_kind"))
-        if self.warmup_frames >= self.total_frames:
-            raise ConfigError("warmup_frames", self.warmup_frames,
-                              f"< total_frames ({self.total_frames}) for any update to run",
-                              related=("total_frames",))
-        if self.batch_size > self.buffer_size:
-            raise ConfigError("batch_size", self.batch_size,
-                              f"<= buffer_size ({self.buffer_size})", related=("buffer_size",))
-        for name in ("low_updates_per_frame", "high_updates_per_frame",
-                     "discriminator_updates_per_frame"):
+        check_positive_int("action_repeat", self.action_repeat)
+        entry = ALGORITHMS[self.algorithm]
+        for name, owner in algorithm_sections().items():
             value = getattr(self, name)
-            if not math.isfinite(value):
-                raise ConfigError(name, value, "a finite number >= 0")
-            check_range(name, value, 0)
-        for name, nested in (("agent", self.agent), ("her", self.her), ("hiro", self.hiro), ("moc", self.moc),
-                             ("adinfo", self.adinfo)):
+            if owner == self.algorithm and value is None:
+                raise ConfigError(name, None, f"algorithm={self.algorithm!r}'s settings")
+            if owner != self.algorithm and value is not None:
+                raise _foreign(name, value, owner, self.algorithm)
+        for name in (*SECTIONS, *entry.sections):
             try:
-                nested.validate()
+                getattr(self, name).validate()
             except ConfigError as err:
                 raise err.within(name) from None
-        if self.her.enabled and self.reward == "contact":
+        try:
+            check_reward(self.env.reward, self.env.task)
+        except ConfigError as err:
+            raise err.within("env") from None
+        # what this algorithm cannot take together with the other settings
+        entry.validate(self)
+        per_batch = self.collector_frames_per_batch
+        if per_batch % self.env.num_envs:
+            raise ConfigError("env.num_envs", self.env.num_envs,
+                              f"a divisor of collector.frames_per_batch / action_repeat ({per_batch}): a "
+                              "multiple of num_envs is collected per batch",
+                              related=("collector.frames_per_batch", "action_repeat"))
+        if self.collector.kind == "multi_sync" and per_batch % (self.collector.workers * self.env.num_envs):
+            raise ConfigError("collector.workers", self.collector.workers,
+                              f"a number that, times env.num_envs, divides collector.frames_per_batch / "
+                              f"action_repeat ({per_batch}): multi_sync collects an equal share from every "
+                              "worker's envs",
+                              related=("env.num_envs", "collector.frames_per_batch", "collector.kind"))
+        if self.her.enabled and self.env.reward == "contact":
             raise ConfigError(
-                "her.enabled", True, "false with reward='contact': a relabelled reward is "
-                "recomputed from goals and would lose the contact waiver", related=("reward",))
+                "her.enabled", True, "false with env.reward='contact': a relabelled reward is "
+                "recomputed from goals and would lose the contact waiver", related=("env.reward",))
         if self.her.enabled and self.action_repeat > 1:
             raise ConfigError(
                 "her.enabled", True, "false with action_repeat > 1: FrameSkipTransform keeps "
@@ -287,21 +228,124 @@ class TrainConfig:
 
     @property
     def collector_frames_per_batch(self) -> int:
-        return max(self.frames_per_batch // self.action_repeat, 1)
+        """The collector's agent steps per batch (env steps over the action repeat)."""
+        return max(self.collector.frames_per_batch // self.action_repeat, 1)
+
+
+def algorithm_sections() -> dict[str, str]:
+    """Each algorithm's own section (a :class:`TrainConfig` field) -> that algorithm."""
+    return {name: entry.name for entry in ALGORITHMS.values() for name in entry.sections}
+
+
+def _foreign(name: str, value, owner: str, algorithm: str) -> ConfigError:
+    """The error for another algorithm's section in a run: named by its first setting that
+    differs from the default (``hiro.c``), else by the section."""
+    default = type(value)()
+    changed = [f for f in value.__dataclass_fields__ if getattr(value, f) != getattr(default, f)]
+    key, shown = (f"{name}.{changed[0]}", getattr(value, changed[0])) if changed else (name, value)
+    return ConfigError(key, shown, f"absent with algorithm={algorithm!r} (only algorithm={owner!r} reads "
+                       f"the {name} settings)")
+
+
+# The fields of the configs that checkpoints held before the settings were nested
+# (checkpoint version 1, up to commit a82926a): old field -> its key now. The other old
+# fields (her.*, hiro.*, moc.*, adinfo.*) kept their paths; agent.total_steps is the
+# horizon T the checkpoint records apart.
+LEGACY_FIELDS = {
+    "task": "env.task", "num_envs": "env.num_envs", "reward": "env.reward",
+    "max_episode_steps": "env.max_episode_steps",
+    "total_frames": "collector.total_frames", "frames_per_batch": "collector.frames_per_batch",
+    "warmup_frames": "collector.warmup_frames", "collector_kind": "collector.kind",
+    "collector_workers": "collector.workers", "collector_ray_address": "collector.ray_address",
+    "low_updates_per_frame": "optim.low_updates_per_frame",
+    "high_updates_per_frame": "optim.high_updates_per_frame",
+    "discriminator_updates_per_frame": "optim.discriminator_updates_per_frame",
+    "batch_size": "replay_buffer.batch_size", "buffer_size": "replay_buffer.size",
+    "eval_interval": "eval.interval", "eval_episodes": "eval.episodes", "eval_envs": "eval.envs",
+    "checkpoint_interval": "checkpoint.interval",
+    "agent.option_dim": "scheduler.option_dim", "agent.k": "scheduler.k",
+    "agent.discrete": "scheduler.discrete", "agent.termination": "scheduler.termination",
+    "agent.eta": "scheduler.eta", "agent.ell": "scheduler.ell",
+    "agent.incentive_sign": "scheduler.incentive_sign",
+    "agent.incentive_in_target": "scheduler.incentive_in_target",
+    "agent.beta_temperature": "scheduler.beta_temperature", "agent.beta_scale": "scheduler.beta_scale",
+    "agent.xi": "scheduler.xi", "agent.cut_segments": "scheduler.cut_segments",
+    "agent.eval_switch": "eval.switch",
+    "agent.discriminator_input": "discriminator.input",
+    "agent.discriminator_learn_std": "discriminator.learn_std",
+    "agent.low_level_input": "low_level.input", "agent.low_level_action_scale": "low_level.action_scale",
+    "agent.low_level_alpha": "low_level.alpha", "agent.low_level_skills": "low_level.skills",
+    "agent.hidden": "network.hidden", "agent.gamma_high": "optim.gamma_high",
+    "agent.gamma_low": "optim.gamma_low", "agent.tau": "optim.tau", "agent.lr": "optim.lr",
+    "agent.alpha_init": "optim.alpha_init", "agent.target_entropy": "optim.target_entropy",
+}
+
+
+def is_legacy(d: dict) -> bool:
+    """Whether ``d`` is a config of the checkpoints written before the settings were nested."""
+    return "agent" in d and "env" not in d
+
+
+def legacy_horizon(d: dict) -> int:
+    """T of Eq. 8 in a checkpoint config written before the settings were nested."""
+    return int(d["agent"].get("total_steps", d["total_frames"]))
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _nest(flat: dict) -> dict:
+    out: dict = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split(".")
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
+
+
+def from_legacy(d: dict) -> dict:
+    """A config of the checkpoints written before the settings were nested, in the sections
+    of now (a nested dict, retired settings dropped where they hold the value that behaves
+    as the code does now; the other algorithms' sections, which such a run never read,
+    dropped).
+
+    Raises:
+        ConfigError: a retired setting at any other value.
+    """
+    d = drop_retired(copy.deepcopy(d), {key: r.field for key, r in RETIRED.items()})
+    flat = _flatten(d)
+    flat.pop("agent.total_steps", None)
+    return drop_foreign(_nest({LEGACY_FIELDS.get(key, key): value for key, value in flat.items()}))
+
+
+def drop_foreign(d: dict) -> dict:
+    """``d`` (a nested config dict) without the sections of algorithms other than its own:
+    runs recorded before each algorithm's sections were its own held every one of them."""
+    algorithm = d.get("algorithm", TrainConfig.algorithm)
+    return {key: value for key, value in d.items()
+            if algorithm_sections().get(key, algorithm) == algorithm}
 
 
 def config_from_dict(d: dict) -> TrainConfig:
-    """The :class:`TrainConfig` of a checkpoint's ``config`` (``dataclasses.asdict`` of one).
+    """The :class:`TrainConfig` of a checkpoint's ``config`` (``dataclasses.asdict`` of one,
+    or of the flat config of checkpoints written before the settings were nested).
 
     Raises:
-        ConfigError: it sets a retired setting (:data:`RETIRED`) to anything but the value
-            that behaves as the code does now.
+        ConfigError: a key that is no setting, or a retired setting (:data:`RETIRED`) at
+            anything but the value that behaves as the code does now.
     """
-    d = drop_retired(copy.deepcopy(d), {key: r.field for key, r in RETIRED.items()})
-    agent = dict(d.pop("agent"))
-    agent["hidden"] = tuple(agent["hidden"])
-    her = HERConfig(**d.pop("her", {}))
-    hiro = HIROConfig(**d.pop("hiro", {}))
-    moc = MOCConfig(**d.pop("moc", {}))
-    adinfo = AdInfoConfig(**d.pop("adinfo", {}))
-    return TrainConfig(**d, agent=HASConfig(**agent), her=her, hiro=hiro, moc=moc, adinfo=adinfo)
+    d = from_legacy(d) if is_legacy(d) else drop_retired(copy.deepcopy(d))
+    return from_dict(TrainConfig, d, unknown="absent: it is not a setting of TrainConfig")
+
+
+__all__ = ["EVAL_SEED_OFFSET", "HER_STRATEGIES", "LEGACY_FIELDS", "RETIRED", "Retired", "TrainConfig",
+           "algorithm_sections", "config_from_dict", "drop_foreign", "drop_retired", "from_legacy"]

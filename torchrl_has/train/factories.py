@@ -45,7 +45,8 @@ def make_buffer(cfg: TrainConfig, agent: Agent, name: str, read_keys=None) -> Te
     gathers only those (:class:`~torchrl_has.data.KeySelectingStorage`). Relabelling
     buffers read everything (the relabelling needs the goals).
     """
-    capacity = agent.buffer_capacity(name, cfg.buffer_size, cfg.batch_size)
+    batch_size = cfg.replay_buffer.batch_size
+    capacity = agent.buffer_capacity(name, cfg.replay_buffer.size, batch_size)
     her = cfg.her
     # the level that sees the env reward (the low level's reward is intrinsic)
     relabel = her.enabled and name in ("sac", "high")
@@ -53,8 +54,8 @@ def make_buffer(cfg: TrainConfig, agent: Agent, name: str, read_keys=None) -> Te
         capacity, read_keys=read_keys)
     if relabel:
         return GoalRelabelBuffer(
-            GoalReward(cfg.task), her_ratio=her.share, strategy=her.strategy,
+            GoalReward(cfg.env.task), her_ratio=her.share, strategy=her.strategy,
             segment=name == "high", drop_cut=agent.relabel_drops_cut(name), storage=storage,
-            batch_size=cfg.batch_size,
+            batch_size=batch_size,
         )
-    return TensorDictReplayBuffer(storage=storage, batch_size=cfg.batch_size)
+    return TensorDictReplayBuffer(storage=storage, batch_size=batch_size)

@@ -26,7 +26,7 @@ from torchrl_has.envs import PointMassEnv, has_object
 from torchrl_has.evaluation import evaluate
 from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.settings import ConfigError
-from torchrl_has.train.config import EVAL_SEED_OFFSET, TrainConfig, config_from_dict
+from torchrl_has.train.config import EVAL_SEED_OFFSET, TrainConfig, config_from_dict, is_legacy, legacy_horizon
 from torchrl_has.train.factories import episode_limit, make_agent, make_buffer, make_train_env
 from torchrl_has.train.state import env_state, load_env_state, rng_state, seed_everything, set_rng_state
 from torchrl_has.transforms import OBJECT_MOVE_THRESHOLD
@@ -35,7 +35,10 @@ log = logging.getLogger(__name__)
 
 # the acting agent alone, written at the end of a run (Trainer.export_policy)
 POLICY_FILE = "policy.pt"
-CHECKPOINT_VERSION = 1
+# 2: the config nested as the recipe's, and T of Eq. 8 beside it ("horizon"); version 1
+# (flat config, T as agent.total_steps) still reads: only its config's form differs
+CHECKPOINT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 class _Credit:
@@ -103,39 +106,39 @@ class Trainer:
         log_metrics: Callable[[dict[str, float], int], None] | None = None,
         on_batch: Callable[[int, dict[str, float]], None] | None = None,
     ) -> None:
-        cfg = dataclasses.replace(
-            cfg, agent=dataclasses.replace(cfg.agent, total_steps=cfg.total_frames)
-        )
         cfg.validate()
         self.cfg = cfg
+        # T of Eq. 8: the budget the run starts with (a resume keeps it when it extends the run)
+        self.horizon = cfg.collector.total_frames
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.log_metrics = log_metrics or (lambda metrics, step: None)
         self.on_batch = on_batch
         seed_everything(cfg.seed)
-        self.env = make_train_env(cfg, seed=cfg.seed, num_envs=cfg.num_envs)
-        self.eval_env = make_train_env(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval_envs)
-        self.max_eval_steps = episode_limit(self.env, cfg.action_repeat, cfg.max_episode_steps)
-        self.object_task = has_object(cfg.task)
+        self.env = make_train_env(cfg, seed=cfg.seed, num_envs=cfg.env.num_envs)
+        self.eval_env = make_train_env(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, num_envs=cfg.eval.envs)
+        self.max_eval_steps = episode_limit(self.env, cfg.action_repeat, cfg.env.max_episode_steps)
+        self.object_task = has_object(cfg.env.task)
         self.agent = make_agent(self.env, cfg)
         # one env per worker for the multi-process kinds (self.env then only gives the specs)
         self.collector = make_collector(
-            cfg.collector_kind,
-            functools.partial(make_train_env, cfg, num_envs=cfg.num_envs),
+            cfg.collector.kind,
+            functools.partial(make_train_env, cfg, num_envs=cfg.env.num_envs),
             self.agent.policy,
             frames_per_batch=cfg.collector_frames_per_batch,
             seed=cfg.seed,
-            workers=cfg.collector_workers,
-            env=self.env if cfg.collector_kind == "single" else None,
-            ray_address=cfg.collector_ray_address,
+            workers=cfg.collector.workers,
+            env=self.env if cfg.collector.kind == "single" else None,
+            ray_address=cfg.collector.ray_address,
         )
         read_keys = self.agent.sample_keys()
         self.buffers = {
             name: make_buffer(cfg, self.agent, name, read_keys.get(name))
             for name in sorted(set(self.agent.learners().values()))
         }
-        per_frame = {"low": cfg.low_updates_per_frame, "sac": cfg.low_updates_per_frame,
-                     "high": cfg.high_updates_per_frame,
-                     "discriminator": cfg.discriminator_updates_per_frame}
+        optim = cfg.optim
+        per_frame = {"low": optim.low_updates_per_frame, "sac": optim.low_updates_per_frame,
+                     "high": optim.high_updates_per_frame,
+                     "discriminator": optim.discriminator_updates_per_frame}
         self.credits = {name: _Credit(per_frame[name]) for name in self.agent.learners()}
         self.frames = 0
         self.iteration = 0
@@ -155,7 +158,7 @@ class Trainer:
         frames_at_start = self.frames
         try:
             collector_iter = iter(self.collector)
-            while self.frames < cfg.total_frames:
+            while self.frames < cfg.collector.total_frames:
                 t0 = time.perf_counter()
                 batch = as_rows(next(collector_iter))
                 t1 = time.perf_counter()
@@ -176,8 +179,8 @@ class Trainer:
                 metrics["time/process"] = t2 - t1
                 metrics["time/update"] = t3 - t2
                 metrics["time/fps"] = (self.frames - frames_at_start) / (t3 - start)
-                last = self.frames >= cfg.total_frames
-                if self.iteration % cfg.eval_interval == 0 or last:
+                last = self.frames >= cfg.collector.total_frames
+                if self.iteration % cfg.eval.interval == 0 or last:
                     metrics.update(self._evaluate())
                 self.log_metrics(metrics, self.frames)
                 if self.on_batch is not None:
@@ -185,7 +188,7 @@ class Trainer:
                 if self.run_dir is not None and (
                     last
                     or self._stop_signal is not None
-                    or (cfg.checkpoint_interval and self.iteration % cfg.checkpoint_interval == 0)
+                    or (cfg.checkpoint.interval and self.iteration % cfg.checkpoint.interval == 0)
                 ):
                     self.save()
                     if last:
@@ -208,7 +211,7 @@ class Trainer:
     @property
     def multi_process(self) -> bool:
         """Whether the envs step in worker processes (``multi_sync``, ``multi_async``, ``ray``)."""
-        return self.cfg.collector_kind != "single"
+        return self.cfg.collector.kind != "single"
 
     @property
     def wall_clock_s(self) -> float:
@@ -260,7 +263,7 @@ class Trainer:
 
     def _updates(self, frames: int, batch: TensorDictBase | None = None) -> dict[str, float]:
         metrics: dict[str, float] = {}
-        warm = self.frames >= self.cfg.warmup_frames
+        warm = self.frames >= self.cfg.collector.warmup_frames
         # on-policy learners (MOC's PPO) learn from the collected batch itself: the agent
         # keeps its rollout and returns {learner: (updates run, their metrics)}
         if batch is not None and warm:
@@ -271,7 +274,7 @@ class Trainer:
         for name, buffer_name in self.agent.learners().items():
             n = self.credits[name](frames)
             rb = self.buffers[buffer_name]
-            if not warm or len(rb) < self.cfg.batch_size:
+            if not warm or len(rb) < self.cfg.replay_buffer.batch_size:
                 continue
             for _ in range(n):
                 out = self.agent.update(name, rb.sample())
@@ -290,7 +293,7 @@ class Trainer:
 
     def _evaluate(self) -> dict[str, float]:
         start = time.perf_counter()
-        result = evaluate(self.agent.policy, self.eval_env, self.cfg.eval_episodes, self.max_eval_steps)
+        result = evaluate(self.agent.policy, self.eval_env, self.cfg.eval.episodes, self.max_eval_steps)
         result = {f"eval/{k}": v for k, v in result.items()}
         # this evaluation's wall clock, and the run's so far (over every resume): the time to
         # a success level (time/ keys: left out where seeded runs are compared)
@@ -329,6 +332,7 @@ class Trainer:
         return {
             "version": CHECKPOINT_VERSION,
             "config": dataclasses.asdict(self.cfg),
+            "horizon": self.horizon,
             "agent": self.agent.state_dict(),
             "optimizers": self.agent.optimizer_state_dict(),
             "builder": self.agent.builder_state(),
@@ -348,8 +352,8 @@ class Trainer:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        if state.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint version {state.get('version')} != {CHECKPOINT_VERSION}")
+        if state.get("version") not in READABLE_VERSIONS:
+            raise ValueError(f"checkpoint version {state.get('version')} is none of {READABLE_VERSIONS}")
         self.agent.load_state_dict(state["agent"])
         self.agent.load_optimizer_state_dict(state["optimizers"])
         for name, rb in self.buffers.items():
@@ -433,17 +437,24 @@ class Trainer:
         """
         state, _ = load_checkpoint(run_dir)
         cfg = config_from_dict(state["config"])
+        horizon = state.get("horizon") or (
+            legacy_horizon(state["config"]) if is_legacy(state["config"]) else cfg.collector.total_frames)
         if total_frames is not None:
-            check_positive_int("total_frames", total_frames)
+            check_positive_int("collector.total_frames", total_frames)
             if total_frames < state["frames"]:
-                raise ConfigError("total_frames", total_frames, f">= the {state['frames']} env "
+                raise ConfigError("collector.total_frames", total_frames, f">= the {state['frames']} env "
                                   "steps this run has already trained")
-            dataclasses.replace(cfg, total_frames=total_frames).validate()
-        # built with the horizon it started with (an extended run's config keeps both)
-        trainer = cls(dataclasses.replace(cfg, total_frames=cfg.agent.total_steps), run_dir, **kwargs)
-        trainer.cfg = dataclasses.replace(trainer.cfg, total_frames=total_frames or cfg.total_frames)
+            with_budget(cfg, total_frames).validate()
+        # built with the horizon it started with (the checkpoint keeps it beside the budget)
+        trainer = cls(with_budget(cfg, horizon), run_dir, **kwargs)
+        trainer.cfg = with_budget(trainer.cfg, total_frames or cfg.collector.total_frames)
         trainer.load_state_dict(state)
         return trainer
+
+
+def with_budget(cfg: TrainConfig, total_frames: int) -> TrainConfig:
+    """``cfg`` with ``collector.total_frames`` set to ``total_frames``."""
+    return dataclasses.replace(cfg, collector=dataclasses.replace(cfg.collector, total_frames=total_frames))
 
 
 def train(cfg: TrainConfig, run_dir: str | Path | None = None, **kwargs) -> dict:
