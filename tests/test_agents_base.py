@@ -37,3 +37,17 @@ def test_the_trainer_names_no_algorithm():
     source = "".join(inspect.getsource(m) for m in (train_module, config, factories, state, trainer))
     assert "algorithm ==" not in source and "algorithm !=" not in source
     assert "getattr(self.agent" not in source
+
+
+def test_every_registered_section_has_its_slot_in_the_run_settings():
+    import dataclasses
+    import typing
+
+    from torchrl_has.agents import ALGORITHMS
+
+    hints = typing.get_type_hints(TrainConfig)
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    for entry in ALGORITHMS.values():
+        for name, cls in entry.sections.items():
+            assert name in fields and hints[name] == cls | None, (entry.name, name)
+            assert getattr(TrainConfig(algorithm=entry.name), name) == cls()

@@ -286,8 +286,9 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
     Example:
         >>> from torchrl.data import Bounded
-        >>> agent = HASAgent(HASConfig(scheduler=SchedulerConfig(option_dim=3)), obs_dim=4, state_dim=2,
-        ...                  action_spec=Bounded(-1.0, 1.0, shape=(2,)))
+        >>> config = HASConfig(SchedulerConfig(option_dim=3), LowLevelConfig(input="observation"),
+        ...                    DiscriminatorConfig(input="state_difference"))
+        >>> agent = HASAgent(config, obs_dim=4, state_dim=2, action_spec=Bounded(-1.0, 1.0, shape=(2,)))
         >>> [type(m).__name__ for m in agent.policy.module]
         ['ObservationNorm', 'DecisionGate', 'HASTermination', 'ProbabilisticActor']
     """
