@@ -100,25 +100,6 @@ def test_a_resumed_sac_run_stays_the_sac_run_it_was(stopped_run, tmp_path):
     assert len(steps) == len(set(steps))
 
 
-def test_a_run_from_before_newer_settings_resumes(stopped_run, tmp_path):
-    """A run directory written before a setting existed lacks its key: the resume must
-    not read it as None (it stopped a 200k FetchPush run's resume)."""
-    import yaml
-
-    cwd, run_dir, _, _ = stopped_run
-    work = tmp_path / "X"
-    subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
-    config = work / ".hydra" / "config.yaml"
-    saved = yaml.safe_load(config.read_text())
-    for group, key in (("collector", "kind"), ("collector", "workers"), ("eval", "switch")):
-        del saved[group][key]
-    config.write_text(yaml.safe_dump(saved))
-    frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]
-    result = _train([f"resume={work}", f"collector.total_frames={frames + 12}"], cwd=tmp_path)
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert json.loads((work / "summary.json").read_text())["frames"] == frames + 12
-
-
 def _as_written_before_the_sections(run_dir: Path) -> None:
     """Rewrites ``run_dir``'s checkpoint and ``.hydra/config.yaml`` in the form the code up
     to commit a82926a wrote them: the flat checkpoint config (version 1, T as
@@ -161,12 +142,21 @@ def _as_written_before_the_sections(run_dir: Path) -> None:
     path.write_text(yaml.safe_dump(saved))
 
 
-def test_a_run_directory_written_before_the_settings_were_sections_resumes(stopped_run, tmp_path):
+def test_a_run_directory_written_by_older_code_resumes(stopped_run, tmp_path):
+    """In the form of commit a82926a's code, and lacking keys of settings added since: the
+    resume must not read a missing key as None (it stopped a 200k FetchPush run's resume)."""
+    import yaml
+
     _, run_dir, _, _ = stopped_run
     work = tmp_path / "X"
     subprocess.run(["cp", "-r", str(run_dir), str(work)], check=True)
     _as_written_before_the_sections(work)
     assert torch.load(work / CHECKPOINT, weights_only=True)["version"] == 1
+    config = work / ".hydra" / "config.yaml"
+    saved = yaml.safe_load(config.read_text())
+    for group, key in (("collector", "kind"), ("collector", "workers"), ("eval", "switch")):
+        del saved[group][key]
+    config.write_text(yaml.safe_dump(saved))
     frames = torch.load(work / CHECKPOINT, weights_only=True)["frames"]
     result = _train([f"resume={work}", f"collector.total_frames={frames + 12}"], cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -45,6 +45,9 @@ def test_settings_read_from_nested_mappings_and_change_by_path():
     assert (changed.hiro.c, changed.env.num_envs, changed.env.task, cfg.hiro.c) == (7, 2, "PointMass", 5)
     with pytest.raises(ConfigError, match="tsak"):
         replace_settings(cfg, {"tsak": 1})
+    # another algorithm's section, from its defaults; the one left behind at its defaults goes
+    hrac = replace_settings(TrainConfig(), {"algorithm": "hiro", "hiro.adjacency": True})
+    assert (hrac.hiro.adjacency, hrac.hiro.c, hrac.scheduler) == (True, 10, None)
 
 
 def test_the_first_mistyped_field_is_named_with_its_value_and_type():

@@ -164,13 +164,17 @@ def replace_settings(config, changes: Mapping[str, object]):
         head, _, rest = key.partition(".")
         grouped.setdefault(head, {})[rest] = value
     updates = {}
+    names = {f.name for f in dataclasses.fields(config)}
     for head, items in grouped.items():
-        if not hasattr(config, head) or head not in {f.name for f in dataclasses.fields(config)}:
+        if head not in names:
             raise ConfigError(head, items, f"a field of {type(config).__name__}")
         if "" in items:
             updates[head] = items.pop("")
         if items:
-            updates[head] = replace_settings(updates.get(head, getattr(config, head)), items)
+            section = updates.get(head, getattr(config, head))
+            if section is None:  # a section the config does not hold yet: from its defaults
+                section = settings_class(typing.get_type_hints(type(config))[head])()
+            updates[head] = replace_settings(section, items)
     return dataclasses.replace(config, **updates)
 
 
