@@ -200,13 +200,13 @@ class PPOAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
 
 def _make_env(cfg, *, seed: int, num_envs: int):
-    return make_env(cfg.task, seed=seed, num_envs=num_envs, reward=cfg.reward,
-                    max_episode_steps=cfg.max_episode_steps)
+    return make_env(cfg.env.task, seed=seed, num_envs=num_envs, reward=cfg.env.reward,
+                    max_episode_steps=cfg.env.max_episode_steps)
 
 
 def _make_agent(cfg, env) -> PPOAgent:
     return PPOAgent(cfg.moc, obs_dim=env.observation_spec[_keys.OBSERVATION].shape[-1],
-                    action_spec=env.full_action_spec[_keys.ACTION], hidden=cfg.agent.hidden)
+                    action_spec=env.full_action_spec[_keys.ACTION], hidden=cfg.network.hidden)
 
 
 def _validate(cfg) -> None:
@@ -216,4 +216,5 @@ def _validate(cfg) -> None:
                           "has no replay buffer to relabel)", related=("algorithm",))
 
 
-register(Algorithm("ppo", make_env=_make_env, make_agent=_make_agent, validate=_validate, settings="moc"))
+# MOC's own settings section: the control reads MOC's PPO settings
+register(Algorithm("ppo", make_env=_make_env, make_agent=_make_agent, validate=_validate, sections={"moc": MOCConfig}))
