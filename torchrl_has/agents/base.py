@@ -18,6 +18,7 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import Bounded
 
+from torchrl_has import _keys
 from torchrl_has.settings import ConfigError
 
 if TYPE_CHECKING:
@@ -189,6 +190,74 @@ class LowHighLearnersMixin(AgentDefaultsMixin):
 
     def update(self, name: str, batch) -> dict[str, float]:
         return getattr(self, f"update_{name}")(batch)
+
+
+class OnPolicyStorageMixin(AgentDefaultsMixin):
+    """An on-policy learner's storage: no replay buffer; the collected steps are kept (the
+    builder state, so a resumed run continues the same batch) until ``config.horizon`` are
+    stored, then the agent's ``learn(rollout)`` ([envs, T], time last) runs on all of them.
+
+    The agent sets ``LEARNER`` (its learner's name) and ``ROLLOUT_KEYS`` (what it keeps of a
+    step; the collector's trajectory ids are kept too where present) and sets ``_rollout``
+    to ``None`` in its constructor.
+    """
+
+    LEARNER: str
+    ROLLOUT_KEYS: list
+
+    def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
+        """None: the learner learns from its own rollout storage (:meth:`learn_on_policy`)."""
+        return {}
+
+    def learners(self) -> dict[str, str]:
+        """No replay buffer: the learner runs through :meth:`learn_on_policy`."""
+        return {}
+
+    def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
+        raise NotImplementedError(f"{self.LEARNER} learns on-policy: the training loop calls learn_on_policy(batch)")
+
+    def builder_state(self) -> dict:
+        """The steps stored towards the next batch."""
+        return {} if self._rollout is None else {"rollout": self._rollout.clone()}
+
+    def load_builder_state(self, state: dict) -> None:
+        rollout = state.get("rollout")
+        self._rollout = None if rollout is None else rollout.clone()
+
+    @property
+    def stored_steps(self) -> int:
+        """Env steps stored towards the next batch."""
+        return 0 if self._rollout is None else self._rollout.numel()
+
+    def learn_on_policy(self, batch: TensorDictBase) -> dict[str, tuple[int, dict[str, float]]]:
+        """Stores a collected batch ([T] or [envs, T]); once ``horizon`` steps are stored,
+        learns from all of them and empties the storage.
+
+        Returns:
+            ``{LEARNER: (optimiser steps run, their mean metrics)}``: ``(0, {})`` while the
+            horizon is not full.
+        """
+        steps = self._select(batch)
+        if self._rollout is None:
+            self._rollout = steps
+        else:
+            if steps.shape[0] != self._rollout.shape[0]:
+                raise ValueError(f"a batch of {steps.shape[0]} env rows after batches of "
+                                 f"{self._rollout.shape[0]}: {self.LEARNER.upper()}'s storage needs the "
+                                 "same envs each batch")
+            self._rollout = torch.cat([self._rollout, steps], dim=1)
+        if self._rollout.numel() < self.config.horizon:
+            return {self.LEARNER: (0, {})}
+        rollout, self._rollout = self._rollout, None
+        return {self.LEARNER: self.learn(rollout)}
+
+    def _select(self, batch: TensorDictBase) -> TensorDictBase:
+        if batch.ndim == 1:
+            batch = batch.unsqueeze(0)
+        if batch.ndim != 2:
+            raise ValueError(f"expected a batch of shape [T] or [envs, T], got {tuple(batch.batch_size)}")
+        keys = self.ROLLOUT_KEYS + ([_keys.TRAJ_IDS] if _keys.TRAJ_IDS in batch.keys(True) else [])
+        return batch.select(*keys).detach().clone()
 
 
 class Joint:

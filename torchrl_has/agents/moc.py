@@ -31,8 +31,8 @@ from torchrl.data import Bounded
 
 from torchrl_has import _keys
 from torchrl_has.agents.base import (
-    AgentDefaultsMixin,
     Algorithm,
+    OnPolicyStorageMixin,
     OptimizersMixin,
     check_only_sac_settings,
     optimizer_step,
@@ -142,7 +142,7 @@ ROLLOUT_KEYS = [_keys.OBSERVATION, _keys.ACTION, _keys.OPTION, _keys.PREV_OPTION
                 ("next", _keys.TERMINATED)]
 
 
-class MOCAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
+class MOCAgent(OnPolicyStorageMixin, OptimizersMixin, nn.Module):
     """MOC for one env (batched envs included), learning on-policy.
 
     Args:
@@ -193,6 +193,9 @@ class MOCAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         self.register_buffer("_step", torch.zeros((), dtype=torch.long))
         self._rollout: TensorDictBase | None = None
 
+    LEARNER = "moc"
+    ROLLOUT_KEYS = ROLLOUT_KEYS
+
     # --- the training loop's agent interface ------------------------------------------------
     def observe(self, batch: TensorDictBase) -> None:
         """Input statistics (the authors' ``ob_rms``, updated here per collected batch)."""
@@ -201,61 +204,7 @@ class MOCAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
     def set_training_step(self, step: int) -> None:
         self._step.fill_(int(step))
 
-    def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
-        """None: MOC learns from its own rollout storage (:meth:`learn_on_policy`)."""
-        return {}
-
-    def learners(self) -> dict[str, str]:
-        """No replay buffer: the learner runs through :meth:`learn_on_policy`."""
-        return {}
-
-    def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
-        raise NotImplementedError("MOC learns on-policy: the training loop calls learn_on_policy(batch)")
-
-    def builder_state(self) -> dict:
-        """The steps stored towards the next PPO batch."""
-        return {} if self._rollout is None else {"rollout": self._rollout.clone()}
-
-    def load_builder_state(self, state: dict) -> None:
-        rollout = state.get("rollout")
-        self._rollout = None if rollout is None else rollout.clone()
-
-    @property
-    def stored_steps(self) -> int:
-        """Env steps stored towards the next PPO batch."""
-        return 0 if self._rollout is None else self._rollout.numel()
-
-    def learn_on_policy(self, batch: TensorDictBase) -> dict[str, tuple[int, dict[str, float]]]:
-        """Stores a collected batch ([T] or [envs, T]); once ``horizon`` steps are stored,
-        learns from all of them and empties the storage.
-
-        Returns:
-            ``{"moc": (optimiser steps run, their mean metrics)}``: ``(0, {})`` while the
-            horizon is not full.
-        """
-        steps = self._select(batch)
-        if self._rollout is None:
-            self._rollout = steps
-        else:
-            if steps.shape[0] != self._rollout.shape[0]:
-                raise ValueError(f"a batch of {steps.shape[0]} env rows after batches of "
-                                 f"{self._rollout.shape[0]}: MOC's storage needs the same envs each batch")
-            self._rollout = torch.cat([self._rollout, steps], dim=1)
-        if self._rollout.numel() < self.config.horizon:
-            return {"moc": (0, {})}
-        rollout, self._rollout = self._rollout, None
-        return {"moc": self.learn(rollout)}
-
     # --- the learner ----------------------------------------------------------------------------
-    @staticmethod
-    def _select(batch: TensorDictBase) -> TensorDictBase:
-        if batch.ndim == 1:
-            batch = batch.unsqueeze(0)
-        if batch.ndim != 2:
-            raise ValueError(f"expected a batch of shape [T] or [envs, T], got {tuple(batch.batch_size)}")
-        keys = ROLLOUT_KEYS + ([_keys.TRAJ_IDS] if _keys.TRAJ_IDS in batch.keys(True) else [])
-        return batch.select(*keys).detach().clone()
-
     @torch.no_grad()
     def prepare(self, rollout: TensorDictBase) -> tuple[TensorDictBase, float]:
         """The PPO batch of a rollout ([envs, T], time last), flattened, and the eta drawn.

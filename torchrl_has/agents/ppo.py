@@ -27,8 +27,8 @@ from torchrl.objectives.value import GAE
 
 from torchrl_has import _keys
 from torchrl_has.agents.base import (
-    AgentDefaultsMixin,
     Algorithm,
+    OnPolicyStorageMixin,
     OptimizersMixin,
     check_only_sac_settings,
     optimizer_step,
@@ -59,7 +59,7 @@ class _Gaussian(nn.Module):
         return loc, self.log_std.exp().expand_as(loc)
 
 
-class PPOAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
+class PPOAgent(OnPolicyStorageMixin, OptimizersMixin, nn.Module):
     """Flat PPO for one env (batched envs included), learning on-policy.
 
     Args:
@@ -102,6 +102,9 @@ class PPOAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                                                    lr=config.lr, eps=config.adam_eps)}
         self._rollout: TensorDictBase | None = None
 
+    LEARNER = "ppo"
+    ROLLOUT_KEYS = ROLLOUT_KEYS
+
     # --- the training loop's agent interface ------------------------------------------------
     def observe(self, batch: TensorDictBase) -> None:
         """Input statistics, updated per collected batch (as MOC's)."""
@@ -109,48 +112,6 @@ class PPOAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
     def set_training_step(self, step: int) -> None:
         pass
-
-    def transitions(self, batch: TensorDictBase) -> dict[str, TensorDictBase]:
-        return {}
-
-    def learners(self) -> dict[str, str]:
-        """No replay buffer: the learner runs through :meth:`learn_on_policy`."""
-        return {}
-
-    def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
-        raise NotImplementedError("PPO learns on-policy: the training loop calls learn_on_policy(batch)")
-
-    def builder_state(self) -> dict:
-        """The steps stored towards the next PPO batch."""
-        return {} if self._rollout is None else {"rollout": self._rollout.clone()}
-
-    def load_builder_state(self, state: dict) -> None:
-        rollout = state.get("rollout")
-        self._rollout = None if rollout is None else rollout.clone()
-
-    @property
-    def stored_steps(self) -> int:
-        return 0 if self._rollout is None else self._rollout.numel()
-
-    def learn_on_policy(self, batch: TensorDictBase) -> dict[str, tuple[int, dict[str, float]]]:
-        """Stores a collected batch ([T] or [envs, T]); once ``horizon`` steps are stored,
-        learns from all of them and empties the storage (MOC's storage, step for step)."""
-        if batch.ndim == 1:
-            batch = batch.unsqueeze(0)
-        if batch.ndim != 2:
-            raise ValueError(f"expected a batch of shape [T] or [envs, T], got {tuple(batch.batch_size)}")
-        steps = batch.select(*ROLLOUT_KEYS).detach().clone()
-        if self._rollout is None:
-            self._rollout = steps
-        else:
-            if steps.shape[0] != self._rollout.shape[0]:
-                raise ValueError(f"a batch of {steps.shape[0]} env rows after batches of "
-                                 f"{self._rollout.shape[0]}: PPO's storage needs the same envs each batch")
-            self._rollout = torch.cat([self._rollout, steps], dim=1)
-        if self._rollout.numel() < self.config.horizon:
-            return {"ppo": (0, {})}
-        rollout, self._rollout = self._rollout, None
-        return {"ppo": self.learn(rollout)}
 
     # --- the learner ----------------------------------------------------------------------------
     @torch.no_grad()
