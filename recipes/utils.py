@@ -179,8 +179,14 @@ def write_summary(run_dir: Path, variant: str, train_cfg: TrainConfig, result: d
     differ from the recipe's defaults, by recipe key) and ``curve.csv`` (success rate vs env
     steps) of a run."""
     info = provenance()
-    # against the defaults of the run's algorithm's own sections, and the default algorithm
-    differing = differing_settings(train_cfg, TrainConfig(algorithm=train_cfg.algorithm))
+    # against the defaults of the run's algorithm's own sections, and the default algorithm;
+    # a setting whose default depends on the task, against its task's value (an explicit
+    # low_level.action_scale=1.0 on the maze is the default there)
+    defaults = TrainConfig(algorithm=train_cfg.algorithm)
+    differing = {
+        **differing_settings(train_cfg.env, defaults.env, prefix="env."),
+        **differing_settings(train_cfg.resolved(), dataclasses.replace(defaults, env=train_cfg.env).resolved()),
+    }
     if train_cfg.algorithm != TrainConfig.algorithm:
         differing = {"algorithm": train_cfg.algorithm, **differing}
     info["settings_differing_from_defaults"] = differing

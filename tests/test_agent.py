@@ -9,8 +9,9 @@ from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_has import _keys
-from torchrl_has.agents.has import HASAgent, HASConfig
+from torchrl_has.agents.has import DEFAULT_ACTION_SCALE, HASAgent, HASConfig, LowLevelConfig, skill_action_scale
 from torchrl_has.settings import replace_settings
+from torchrl_has.train import TrainConfig
 
 OBS, STATE, ACT, OPT = 7, 4, 3, 2  # observation = state (4) ++ goal (3)
 # The hand-made steps below carry no option origin, which the default anchored skills
@@ -123,6 +124,36 @@ def test_the_action_scale_shrinks_the_skills_action_box():
     torch.testing.assert_close(action, torch.full_like(action, 0.25), atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="low_level.action_scale"):
         replace_settings(HASConfig(), {"low_level.action_scale": 0.0}).validate()
+
+
+@pytest.mark.parametrize("task, scale", [("FetchReach", 0.5), ("FetchPush-v4", 0.5), ("PointMass", 1.0),
+                                         ("PointMassFar", 1.0), ("PointMaze_UMaze", 1.0), ("AntMaze_UMaze", 1.0)])
+def test_an_unset_action_scale_is_the_tasks(task, scale):
+    assert LowLevelConfig().action_scale is None and skill_action_scale(task) == scale
+    cfg = replace_settings(TrainConfig(), {"env.task": task})
+    assert cfg.low_level.action_scale is None  # resolved when the run starts, not before
+    resolved = cfg.resolved()
+    assert resolved.low_level.action_scale == scale and HASConfig.of(cfg).low_level.action_scale == scale
+    # a value the run sets is kept on every task
+    assert replace_settings(cfg, {"low_level.action_scale": 0.25}).resolved().low_level.action_scale == 0.25
+    # the task's value follows a later change of task (resolution is not done at construction)
+    other = "PointMassFar" if scale == 0.5 else "FetchReach"
+    assert replace_settings(cfg, {"env.task": other}).resolved().low_level.action_scale == 1.5 - scale
+
+
+def test_an_agent_built_without_a_task_takes_the_fetch_box():
+    # HASConfig() outside a run names no task: half the box, the Fetch value
+    agent = _agent()
+    assert agent.config.low_level.action_scale is None and agent.config.low_level.scale == DEFAULT_ACTION_SCALE == 0.5
+    td = _steps(torch.zeros(3))
+    td[_keys.OPTION] = td[_keys.PREV_OPTION]
+    with torch.no_grad():
+        for p in agent.intra_policy.parameters():
+            p.fill_(5.0)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = agent.policy(td)[_keys.ACTION]
+    torch.testing.assert_close(action, torch.full_like(action, 0.5), atol=1e-4, rtol=0)
+    assert TrainConfig(algorithm="sac").resolved().low_level is None
 
 
 def test_a_fixed_low_level_alpha_stays_put_and_the_high_level_keeps_tuning():

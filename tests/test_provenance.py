@@ -48,3 +48,14 @@ def test_the_summary_carries_its_provenance_by_recipe_key(tmp_path):
     hrac = TrainConfig(algorithm="hiro", hiro=HIROConfig(adjacency=True))
     info = write_summary(tmp_path, "hrac", hrac, result)["provenance"]
     assert info["settings_differing_from_defaults"] == {"algorithm": "hiro", "hiro.adjacency": True}
+
+
+def test_a_setting_at_its_tasks_default_does_not_differ(tmp_path):
+    # low_level.action_scale's default is the task's (1.0 on the point tasks, 0.5 on Fetch)
+    result = {"final": {"frames": 500}, "evals": []}
+    point = replace_settings(TrainConfig(), {"env.task": "PointMass", "low_level.action_scale": 1.0})
+    assert write_summary(tmp_path, "has", point, result)["provenance"]["settings_differing_from_defaults"] == {
+        "env.task": "PointMass"}
+    half = replace_settings(point, {"low_level.action_scale": 0.5})
+    assert write_summary(tmp_path, "has", half, result)["provenance"]["settings_differing_from_defaults"] == {
+        "env.task": "PointMass", "low_level.action_scale": 0.5}

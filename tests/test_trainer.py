@@ -277,6 +277,22 @@ def test_train_config_defaults_are_valid():
         replace_settings(TrainConfig(), {"algorithm": "dqn"}).validate()
 
 
+def test_a_run_stores_and_checkpoints_its_tasks_action_scale(tmp_path):
+    cfg = recipe_config(*TINY, "collector.total_frames=36", "checkpoint.interval=1")
+    assert cfg.low_level.action_scale is None  # the recipe leaves it to the task
+    trainer = Trainer(cfg, tmp_path)
+    try:
+        assert trainer.cfg.low_level.action_scale == 1.0  # PointMass: the whole box
+        trainer.run()
+    finally:
+        trainer.close()
+    resumed = Trainer.resume(tmp_path)
+    try:
+        assert resumed.cfg.low_level.action_scale == 1.0
+    finally:
+        resumed.close()
+
+
 FETCH_TINY = [*TINY, "env.task=FetchReach", "env.num_envs=1", "collector.frames_per_batch=25",
               "collector.total_frames=150", "collector.warmup_frames=50"]
 

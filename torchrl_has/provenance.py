@@ -66,9 +66,9 @@ def machine() -> dict:
             "cuda": torch.cuda.is_available()}
 
 
-def differing_settings(config, defaults) -> dict:
+def differing_settings(config, defaults, *, prefix: str = "") -> dict:
     """The fields of dataclass ``config`` whose values differ from ``defaults``', flattened
-    with dots (``agent.lr``)."""
+    with dots (``optim.lr``; ``prefix`` goes before each, ``"env."`` for a section)."""
     def flat(d: dict, prefix: str = "") -> dict:
         out = {}
         for key, value in d.items():
@@ -78,7 +78,7 @@ def differing_settings(config, defaults) -> dict:
                 out[f"{prefix}{key}"] = list(value) if isinstance(value, tuple) else value
         return out
 
-    ours, base = flat(dataclasses.asdict(config)), flat(dataclasses.asdict(defaults))
+    ours, base = flat(dataclasses.asdict(config), prefix), flat(dataclasses.asdict(defaults), prefix)
     return {key: value for key, value in ours.items() if base.get(key) != value}
 
 

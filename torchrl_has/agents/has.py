@@ -13,7 +13,7 @@ termination's view of the high-level critic and its training-step counter among 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import torch
@@ -54,7 +54,7 @@ from torchrl_has.modules._nets import check_positive_int
 from torchrl_has.modules.discriminator import INPUT_FORMS
 from torchrl_has.modules.termination import EVAL_SWITCHES, MODES, GapScale
 from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
-from torchrl_has.envs import make_env
+from torchrl_has.envs import FETCH_TASKS, MAZE_TASKS, POINT_MASS_TASKS, _canonical_task, make_env
 from torchrl_has.settings import ConfigError, check_range, check_types
 from torchrl_has.transforms import OptionScheduler
 from torchrl_has.objectives import (
@@ -68,6 +68,32 @@ from torchrl_has.objectives import (
 BETA_SCALES = ("none", "q_gap")
 LOW_LEVEL_INPUTS = ("observation", "state")
 LOW_LEVEL_SKILLS = ("learned", "fixed")
+
+# ``low_level.action_scale`` where the run leaves it unset: the share of the action box that
+# holds on each family of tasks (docs/RESULTS.md, "Defaults across tasks"). Half the box on the
+# Fetch arm, whose goals lie within 15 cm and whose whole box overshoots the 5 cm goal region;
+# the whole box where goals lie far from the start (the point tasks, the mazes), which half-box
+# skills rarely reach while options are still random.
+TASK_ACTION_SCALE: dict[str, float] = {
+    **{task: 0.5 for task in FETCH_TASKS},
+    **{task: 1.0 for task in POINT_MASS_TASKS},
+    **{task: 1.0 for task in MAZE_TASKS},
+}
+# an agent built without a task (a bare LowLevelConfig): the Fetch value
+DEFAULT_ACTION_SCALE = 0.5
+
+
+def skill_action_scale(task: str | None) -> float:
+    """The skills' share of the action box on ``task`` where ``low_level.action_scale`` is
+    unset (:data:`TASK_ACTION_SCALE`; a Fetch id such as ``"FetchPush-v4"`` is its task's).
+
+    Example:
+        >>> skill_action_scale("FetchReach"), skill_action_scale("PointMaze_UMaze"), skill_action_scale(None)
+        (0.5, 1.0, 0.5)
+    """
+    if task is None:
+        return DEFAULT_ACTION_SCALE
+    return TASK_ACTION_SCALE[_canonical_task(task)]
 
 
 @dataclass
@@ -166,7 +192,10 @@ class LowLevelConfig:
             ignores the goal) or ``"observation"`` (state and goal, the paper's).
         action_scale: the intra-option policy acts in this fraction of the env's action
             box, around its centre (1: the whole box, the paper's). It bounds how far a
-            skill moves per step.
+            skill moves per step. ``None`` (the default): the task's value,
+            :func:`skill_action_scale` (0.5 on the Fetch tasks, 1.0 on the point tasks and
+            the mazes), which a run's :class:`~torchrl_has.train.TrainConfig` writes in for
+            its ``env.task``; :meth:`scale` reads it.
         alpha: ``None``: the low level's entropy coefficient is tuned to SAC's target
             entropy from ``optim.alpha_init``; a number: it is fixed there (HIDIO's low
             level uses a fixed 0.01), so the skills' action noise does not grow while the
@@ -180,12 +209,24 @@ class LowLevelConfig:
     """
 
     input: Literal[LOW_LEVEL_INPUTS] = "state"
-    action_scale: float = 0.5
+    action_scale: float | None = None
     alpha: float | None = None
     skills: Literal[LOW_LEVEL_SKILLS] = "learned"
 
+    def for_task(self, task: str | None) -> LowLevelConfig:
+        """This config with an unset ``action_scale`` replaced by ``task``'s value."""
+        if self.action_scale is not None:
+            return self
+        return replace(self, action_scale=skill_action_scale(task))
+
+    @property
+    def scale(self) -> float:
+        """The action scale in force (an unset one: :data:`DEFAULT_ACTION_SCALE`)."""
+        return DEFAULT_ACTION_SCALE if self.action_scale is None else self.action_scale
+
     def validate(self) -> None:
-        check_range("action_scale", self.action_scale, 0, 1, low_open=True)
+        if self.action_scale is not None:
+            check_range("action_scale", self.action_scale, 0, 1, low_open=True)
         if self.alpha is not None:
             check_range("alpha", self.alpha, 0, low_open=True)
 
@@ -238,7 +279,8 @@ class HASConfig:
     @classmethod
     def of(cls, cfg, *, total_steps: int | None = None) -> HASConfig:
         """The HAS settings of run ``cfg`` (T: its ``collector.total_frames`` unless given)."""
-        return cls(scheduler=cfg.scheduler, low_level=cfg.low_level, discriminator=cfg.discriminator,
+        return cls(scheduler=cfg.scheduler, low_level=cfg.low_level.for_task(cfg.env.task),
+                   discriminator=cfg.discriminator,
                    network=cfg.network, optim=cfg.optim, eval_switch=cfg.eval.switch,
                    total_steps=cfg.collector.total_frames if total_steps is None else total_steps)
 
@@ -310,7 +352,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         # built in this order: each part's parameters are drawn from the seeded RNG in turn
         low_input = self._build_norms(obs_dim, state_dim)
         self._build_high_level(obs_dim)
-        low_spec = scaled_box(action_spec, config.low_level.action_scale)
+        low_spec = scaled_box(action_spec, config.low_level.scale)
         if self.fixed_skills:
             self._build_fixed_skills(low_spec)
         else:

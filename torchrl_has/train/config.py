@@ -11,6 +11,7 @@ run holds those of its algorithm and ``None`` for the others.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -175,6 +176,18 @@ class TrainConfig:
                 setattr(self, name, cls())
             elif self.algorithm not in owners and value == cls():
                 setattr(self, name, None)
+
+    def resolved(self) -> TrainConfig:
+        """This config with the settings whose default depends on the task filled in for
+        ``env.task`` (HAS's ``low_level.action_scale``: :func:`~torchrl_has.agents.has.skill_action_scale`).
+        The trainer runs, stores and checkpoints the resolved config, so a run's files say the
+        value it ran with; an unknown task is left for :meth:`validate` to name."""
+        if self.low_level is None or self.low_level.action_scale is not None:
+            return self
+        try:
+            return dataclasses.replace(self, low_level=self.low_level.for_task(self.env.task))
+        except (ConfigError, KeyError, TypeError):
+            return self
 
     def validate(self) -> None:
         """Raises a :class:`~torchrl_has.settings.ConfigError` (a ValueError) naming the

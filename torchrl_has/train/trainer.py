@@ -106,6 +106,7 @@ class Trainer:
         log_metrics: Callable[[dict[str, float], int], None] | None = None,
         on_batch: Callable[[int, dict[str, float]], None] | None = None,
     ) -> None:
+        cfg = cfg.resolved()
         cfg.validate()
         self.cfg = cfg
         # T of Eq. 8: the budget the run starts with (a resume keeps it when it extends the run)
