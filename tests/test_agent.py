@@ -156,6 +156,23 @@ def test_an_agent_built_without_a_task_takes_the_fetch_box():
     assert TrainConfig(algorithm="sac").resolved().low_level is None
 
 
+def _widths(module: torch.nn.Module) -> list[int]:
+    return [m.out_features for m in module.modules() if isinstance(m, torch.nn.Linear)]
+
+
+def test_the_skills_and_the_discriminator_may_take_their_own_width():
+    agent = _agent()  # network.hidden (16, 16) for every network
+    assert _widths(agent.intra_policy)[:2] == [16, 16] and _widths(agent.discriminator)[:2] == [16, 16]
+    agent = _agent(**{"low_level.hidden": (8,), "discriminator.hidden": (4, 6)})
+    assert _widths(agent.intra_policy)[0] == 8 and len(_widths(agent.intra_policy)) == 2  # one layer and the head
+    assert _widths(agent.low_loss.qvalue_network)[0] == 8  # the skills' critic too
+    assert _widths(agent.discriminator)[:2] == [4, 6]
+    assert _widths(agent.option_policy)[:2] == [16, 16]  # the high level keeps network.hidden
+    for setting, value in (("low_level.hidden", ()), ("discriminator.hidden", (8, 0))):
+        with pytest.raises(ValueError, match=setting.replace(".", r"\.")):
+            replace_settings(HASConfig(), {setting: value}).validate()
+
+
 def test_a_fixed_low_level_alpha_stays_put_and_the_high_level_keeps_tuning():
     agent = _agent(**{"low_level.alpha": 0.01})
     assert agent.low_loss._alpha.item() == pytest.approx(0.01)

@@ -65,7 +65,8 @@ def test_an_old_checkpoint_config_reads_as_the_run_it_was(variant):
     saved = json.loads((DATA / f"{variant}.checkpoint_config.json").read_text())
     assert is_legacy(saved)
     now = load_config(_compose(f"variant={variant}", *RECORDED[variant])).train_config()
-    assert config_from_dict(saved) == now
+    # the old code wrote the skills' action box as a number; it is the task's value now
+    assert config_from_dict(saved) == now.resolved()
     assert legacy_horizon(saved) == now.collector.total_frames
 
 
@@ -73,14 +74,17 @@ def test_an_old_checkpoint_config_reads_as_the_run_it_was(variant):
 def test_an_old_run_directory_config_reads_as_the_run_it_was(variant):
     recorded = OmegaConf.create(yaml.safe_load((DATA / f"{variant}.hydra_config.yaml").read_text()))
     assert "moc" in recorded and "scheduler" in recorded  # every section, whatever the algorithm
-    now = load_config(_compose(f"variant={variant}", *RECORDED[variant]))
-    assert load_config(recorded, recorded=True) == now
+    now = load_config(_compose(f"variant={variant}", *RECORDED[variant])).resolved()
+    assert load_config(recorded, recorded=True).resolved() == now
     # a setting of another algorithm's section, which the old code ignored: dropped from a
     # recorded config, refused in a live one
     other = "hiro.c" if variant != "hrac" else "scheduler.k"
     OmegaConf.update(recorded, other, 7)
-    assert load_config(recorded, recorded=True) == now
-    with pytest.raises(ConfigError, match=f"^{other} must be absent with algorithm="):
+    assert load_config(recorded, recorded=True).resolved() == now
+    # sacr's old file also holds low_level.action_scale=0.5, no longer the default (the
+    # task's, unset), and the first foreign setting is named
+    named = "low_level.action_scale" if variant == "sacr" else other
+    with pytest.raises(ConfigError, match=f"^{named} must be absent with algorithm="):
         load_config(recorded)
 
 

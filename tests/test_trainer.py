@@ -493,3 +493,9 @@ def test_the_suite_tasks_train_and_evaluate_whole_episodes(task, variant, limit)
     # each evaluation records its wall clock, and the run their sum
     assert last["time/eval"] > 0 and result["final"]["eval_wall_clock_s"] >= last["time/eval"]
     assert 0 < last["time/wall_clock_s"] <= result["final"]["wall_clock_s"]
+
+
+def test_the_skills_width_is_a_recipe_setting():
+    cfg = recipe_config("low_level.hidden=[64,64]", "discriminator.hidden=[32]")
+    assert cfg.low_level.hidden == (64, 64) and cfg.discriminator.hidden == (32,) and cfg.network.hidden == (256, 256)
+    assert recipe_config().low_level.hidden is None

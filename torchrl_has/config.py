@@ -160,16 +160,24 @@ class OptimConfig:
 @dataclass
 class NetworkConfig:
     """Attributes:
-        hidden: hidden layer sizes of every network.
+        hidden: hidden layer sizes of every network (HAS's skills and discriminator may
+            take their own: ``low_level.hidden``, ``discriminator.hidden``).
     """
 
     hidden: tuple[int, ...] = (256, 256)
 
     def validate(self) -> None:
-        if not self.hidden:
-            raise ConfigError("hidden", self.hidden, "a non-empty list of layer sizes")
-        for size in self.hidden:
-            check_positive_int("hidden", size)
+        check_hidden("hidden", self.hidden)
+
+
+def check_hidden(name: str, hidden: tuple[int, ...] | None) -> None:
+    """``hidden`` a non-empty list of positive layer sizes, or ``None`` (another's sizes)."""
+    if hidden is None:
+        return
+    if not hidden:
+        raise ConfigError(name, hidden, "a non-empty list of layer sizes")
+    for size in hidden:
+        check_positive_int(name, size)
 
 
 @dataclass

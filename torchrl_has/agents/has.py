@@ -24,7 +24,7 @@ from torchrl.data import Bounded
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from torchrl_has import _keys
-from torchrl_has.config import NetworkConfig, OptimConfig
+from torchrl_has.config import NetworkConfig, OptimConfig, check_hidden
 from torchrl_has.modules import (
     DecisionGate,
     FixedSkill,
@@ -206,12 +206,16 @@ class LowLevelConfig:
             (:class:`~torchrl_has.modules.FixedSkill`: a[:n] = the scaled box's centre +
             half-width * o), so no low level or discriminator is built or trained and only
             the high level learns. Needs continuous options with n at most the action's size.
+        hidden: the hidden layer sizes of the intra-option policy and its critic (``None``:
+            ``network.hidden``, the size of every network). The skills may not need the
+            high level's width, and their updates are the cost HAS adds to flat SAC.
     """
 
     input: Literal[LOW_LEVEL_INPUTS] = "state"
     action_scale: float | None = None
     alpha: float | None = None
     skills: Literal[LOW_LEVEL_SKILLS] = "learned"
+    hidden: tuple[int, ...] | None = None
 
     def for_task(self, task: str | None) -> LowLevelConfig:
         """This config with an unset ``action_scale`` replaced by ``task``'s value."""
@@ -229,6 +233,7 @@ class LowLevelConfig:
             check_range("action_scale", self.action_scale, 0, 1, low_open=True)
         if self.alpha is not None:
             check_range("alpha", self.alpha, 0, low_open=True)
+        check_hidden("hidden", self.hidden)
 
 
 @dataclass
@@ -243,13 +248,15 @@ class DiscriminatorConfig:
             ``"state_difference"`` (s' - s), ``"state"`` (s', the paper's) or
             ``"state_action"`` (s', a; HIDIO's).
         learn_std: learn the discriminator's diagonal std (else fixed).
+        hidden: its hidden layer sizes (``None``: ``network.hidden``).
     """
 
     input: Literal[INPUT_FORMS] = "displacement"
     learn_std: bool = True
+    hidden: tuple[int, ...] | None = None
 
     def validate(self) -> None:
-        pass
+        check_hidden("hidden", self.hidden)
 
 
 @dataclass
@@ -432,7 +439,8 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         """pi_o and its critic and loss on the intrinsic reward; the discriminator q_psi."""
         config = self.config
         low_alpha = config.low_level.alpha
-        n, hidden = config.scheduler.option_dim, tuple(config.network.hidden)
+        n = config.scheduler.option_dim
+        hidden = tuple(config.low_level.hidden or config.network.hidden)
         # anchored skills: the low level's reward depends on the displacement too
         context, context_dim = self._context
         self.intra_policy = make_intra_option_policy(
@@ -456,7 +464,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             input_form=config.discriminator.input,
             action_dim=action_dim,
             discrete=config.scheduler.discrete,
-            hidden=hidden,
+            hidden=tuple(config.discriminator.hidden or config.network.hidden),
             learn_std=config.discriminator.learn_std,
         )
         self.intrinsic_reward = IntrinsicReward(self.discriminator)
