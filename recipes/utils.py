@@ -190,6 +190,9 @@ def write_summary(run_dir: Path, variant: str, train_cfg: TrainConfig, result: d
     if train_cfg.algorithm != TrainConfig.algorithm:
         differing = {"algorithm": train_cfg.algorithm, **differing}
     info["settings_differing_from_defaults"] = differing
+    # recorded even at the task's default, so that runs from before and after a change of
+    # such a default are told apart by the value they used (analysis.results groups by it)
+    info["task_settings"] = train_cfg.task_settings()
     summary = {
         "variant": variant,
         "task": train_cfg.env.task,

@@ -71,3 +71,31 @@ def test_runs_of_one_variant_with_different_settings_are_different_rows(tmp_path
     assert md[3].startswith("| FetchReach | has low_level.action_scale=1.0 | 1 |")
     # summaries without a provenance record group by variant, as before
     assert [r["seeds"] for r in results_table([_summary("has", 0, 0, 0, 0, 1, 1), _summary("has", 1, 0, 0, 0, 1, 1)])] == [2]
+
+
+def test_a_run_at_its_tasks_default_groups_with_an_older_run_that_set_the_same_value():
+    # a setting whose default depends on the task is recorded at the value the run used
+    # ("task_settings"); an older summary has only the settings that differed then
+    older = _summary("has", 0, 0.5, 0.5, 0.5, 50.0, 60.0)
+    older["provenance"] = {"settings_differing_from_defaults": {"low_level.action_scale": 1.0}}
+    newer = _summary("has", 1, 0.5, 0.5, 0.5, 50.0, 60.0)
+    newer["provenance"] = {"settings_differing_from_defaults": {}, "task_settings": {"low_level.action_scale": 1.0}}
+    before = _summary("has", 2, 0.1, 0.1, 0.1, 50.0, 60.0)
+    before["provenance"] = {"settings_differing_from_defaults": {}}
+    rows = results_table([older, newer, before])
+    assert [(r["settings"], r["seeds"]) for r in rows] == [("", 1), ("low_level.action_scale=1.0", 2)]
+
+
+def test_copies_of_summaries_under_other_names_are_read_and_other_json_skipped(tmp_path):
+    # the docs/results/ folders hold summaries as <variant>_s<seed>.json beside other JSON
+    (tmp_path / "has_s0.json").write_text(json.dumps(_summary("has", 0, 0.2, 0.5, 0.4, 50.0, 60.0)))
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "option_dim6_has_s1.json").write_text(json.dumps(_summary("has", 1, 0.4, 0.9, 1.0, 70.0, 40.0)))
+    (tmp_path / "chance.json").write_text(json.dumps({"task": "FetchReach", "zero": 0.0}))
+    (tmp_path / "notes.json").write_text("not json")
+    assert [(r["variant"], r["seed"]) for r in load_summaries(tmp_path)] == [("has", 0), ("has", 1)]
+    # a broken summary.json is an error, not a run left out
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "summary.json").write_text("{")
+    with pytest.raises(json.JSONDecodeError):
+        load_summaries(tmp_path)

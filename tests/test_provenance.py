@@ -50,7 +50,7 @@ def test_the_summary_carries_its_provenance_by_recipe_key(tmp_path):
     assert info["settings_differing_from_defaults"] == {"algorithm": "hiro", "hiro.adjacency": True}
 
 
-def test_a_setting_at_its_tasks_default_does_not_differ(tmp_path):
+def test_a_setting_at_its_tasks_default_does_not_differ_and_its_value_is_recorded(tmp_path):
     # low_level.action_scale's default is the task's (1.0 on the point tasks, 0.5 on Fetch)
     result = {"final": {"frames": 500}, "evals": []}
     point = replace_settings(TrainConfig(), {"env.task": "PointMass", "low_level.action_scale": 1.0})
@@ -59,3 +59,14 @@ def test_a_setting_at_its_tasks_default_does_not_differ(tmp_path):
     half = replace_settings(point, {"low_level.action_scale": 0.5})
     assert write_summary(tmp_path, "has", half, result)["provenance"]["settings_differing_from_defaults"] == {
         "env.task": "PointMass", "low_level.action_scale": 0.5}
+    # ... and the value it took is recorded either way, beside the differing settings
+    assert write_summary(tmp_path, "has", point, result)["provenance"]["task_settings"] == {
+        "low_level.action_scale": 1.0}
+    assert write_summary(tmp_path, "has", half, result)["provenance"]["task_settings"] == {
+        "low_level.action_scale": 0.5}
+    fetch = replace_settings(TrainConfig(), {"env.task": "FetchReach"})
+    assert write_summary(tmp_path, "has", fetch, result)["provenance"]["task_settings"] == {
+        "low_level.action_scale": 0.5}
+    # flat SAC has no such setting
+    sac = replace_settings(TrainConfig(algorithm="sac"), {"env.task": "PointMass"})
+    assert write_summary(tmp_path, "sac", sac, result)["provenance"]["task_settings"] == {}

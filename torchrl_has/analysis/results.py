@@ -17,9 +17,23 @@ from collections import defaultdict
 from pathlib import Path
 
 
+_SUMMARY_KEYS = ("variant", "task", "seed", "evals")
+
+
 def load_summaries(root: str | Path) -> list[dict]:
-    """Every ``summary.json`` below ``root``, sorted by (variant, task, seed)."""
-    runs = [json.loads(p.read_text()) for p in Path(root).rglob("summary.json")]
+    """Every run summary below ``root``, sorted by (variant, task, seed): the
+    ``summary.json`` of each run directory, and copies of them under other names (the
+    ``<variant>_s<seed>.json`` files of ``docs/results/``); other JSON files are skipped."""
+    runs = []
+    for path in sorted(Path(root).rglob("*.json")):
+        try:
+            data = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            if path.name == "summary.json":
+                raise
+            continue
+        if isinstance(data, dict) and all(k in data for k in _SUMMARY_KEYS):
+            runs.append(data)
     return sorted(runs, key=lambda r: (r["variant"], r["task"], r["seed"]))
 
 
@@ -66,10 +80,13 @@ _NOT_A_CONDITION = ("seed", "env.task", "logger.", "checkpoint.", "resume")
 
 
 def _settings(run: dict) -> dict:
-    """The run's settings that differ from the defaults (from its provenance record; none
-    for summaries that predate it), less those that do not change what it learns."""
-    differing = run.get("provenance", {}).get("settings_differing_from_defaults", {})
-    return {k: v for k, v in differing.items() if not k.startswith(_NOT_A_CONDITION)}
+    """The run's settings that differ from the defaults, and those whose default depends on
+    the task at the value it used (from its provenance record; none for summaries that
+    predate it), less those that do not change what it learns. With the task's values a run
+    at today's per-task default groups with an older run that set the same value."""
+    info = run.get("provenance", {})
+    settings = {**info.get("settings_differing_from_defaults", {}), **info.get("task_settings", {})}
+    return {k: v for k, v in settings.items() if not k.startswith(_NOT_A_CONDITION)}
 
 
 def _conditions(runs: list[dict]) -> list[str]:
@@ -158,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     runs = load_summaries(args.root)
     if not runs:
-        parser.error(f"no summary.json below {args.root}")
+        parser.error(f"no run summary below {args.root} (summary.json, or a copy of one)")
     paths = write_results(runs, args.out or args.root)
     print(paths["md"].read_text(), end="")
     return 0

@@ -189,6 +189,17 @@ class TrainConfig:
         except (ConfigError, KeyError, TypeError):
             return self
 
+    def task_settings(self) -> dict:
+        """The values of the settings whose default depends on the task, as this run takes
+        them (:meth:`resolved`), by recipe key: ``{"low_level.action_scale": 1.0}`` for HAS on
+        a point task, ``{}`` for an algorithm without such a setting. A summary records them
+        even at their defaults, because a default that depends on the task is not one value
+        that a reader of the run can assume."""
+        low = self.resolved().low_level
+        if low is None or low.action_scale is None:
+            return {}
+        return {"low_level.action_scale": low.action_scale}
+
     def validate(self) -> None:
         """Raises a :class:`~torchrl_has.settings.ConfigError` (a ValueError) naming the
         setting to change by its key in the recipe's config (``optim.lr``), before any work
