@@ -1,7 +1,8 @@
 """Learning curves (Figs. 4/5), the terminal-success table (Table 2) and option length (Fig. 6).
 
 Reads every run below RUNS_DIR (a sweep directory, several, or one run; finished runs from
-``summary.json``, runs still going from their CSV logs) and writes to ``--out`` (default
+``summary.json``, runs still going from their CSV logs, and copies of summaries such as
+``docs/results/``'s ``<variant>_s<seed>.json``) and writes to ``--out`` (default
 RUNS_DIR/figures):
 
 * ``success_curves.png``: evaluation success rate vs env steps, a panel per task, per variant

@@ -241,6 +241,25 @@ def test_config_label_splits_the_parametric_ablation(tmp_path):
     assert config_label(["scheduler.option_dim", "hiro.c"])(hiro) == "hrac+c=5"
 
 
+def test_summary_copies_are_runs_labelled_by_the_settings_they_recorded(tmp_path):
+    # docs/results/ keeps <override>_<variant>_s<seed>.json copies, without configs or logs
+    ev = _evals(np.random.default_rng(3), "has", np.array([1000, 2000]))
+
+    def copy(name, variant, seed, differing, task_settings):
+        summary = {"variant": variant, "task": "PointMassFar", "seed": seed, "evals": ev,
+                   "provenance": {"settings_differing_from_defaults": differing,
+                                  "task_settings": task_settings}}
+        (tmp_path / name).write_text(json.dumps(summary))
+
+    copy("has_s0.json", "has", 0, {}, {"low_level.action_scale": 1.0})
+    copy("option_dim6_has_s0.json", "has", 0, {"scheduler.option_dim": 6}, {"low_level.action_scale": 1.0})
+    copy("sac_s0.json", "sac", 0, {"algorithm": "sac"}, {})
+    (tmp_path / "chance.json").write_text(json.dumps({"zero": 0.0}))
+    runs = load_runs(tmp_path, label=config_label(["scheduler.option_dim", "low_level.action_scale"]))
+    assert [r.label for r in runs] == ["has+dim=6+action_scale=1.0", "has+dim=default+action_scale=1.0", "sac"]
+    assert all(r.settings_only and r.complete and len(r.evals) == 2 for r in runs)
+
+
 def _check_png(path: Path, min_size: tuple[int, int] = (300, 200)) -> None:
     with Image.open(path) as im:
         im.verify()

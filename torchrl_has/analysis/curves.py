@@ -113,6 +113,10 @@ class RunLog:
         complete: ``True`` when the run wrote its ``summary.json``.
         label: the name runs are grouped under (the variant unless :func:`load_runs` is given
             a ``label`` function).
+        settings_only: the run is a copy of a summary (``docs/results/``'s
+            ``<variant>_s<seed>.json``): ``config`` holds only the settings its summary
+            recorded (those that differed from the defaults, and the task's values), and
+            there are no CSV logs.
     """
 
     path: Path
@@ -123,6 +127,7 @@ class RunLog:
     config: dict = field(default_factory=dict)
     complete: bool = True
     label: str = ""
+    settings_only: bool = False
 
     def __post_init__(self) -> None:
         if not self.label:
@@ -205,6 +210,36 @@ def _evals_from_csv(run_dir: Path) -> list[dict]:
             if SUCCESS in by_step[step]]
 
 
+def _nest(flat: dict) -> dict:
+    """``{"a.b": 1}`` -> ``{"a": {"b": 1}}``."""
+    out: dict = {}
+    for key, value in flat.items():
+        node = out
+        *parents, last = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
+def _summary_copies(root: Path) -> list[Path]:
+    """JSON files below ``root`` that are run summaries under another name than
+    ``summary.json`` (the copies kept in ``docs/results/``)."""
+    from torchrl_has.analysis.results import _SUMMARY_KEYS
+
+    found = []
+    for path in sorted(root.rglob("*.json")):
+        if path.name == "summary.json" or "wandb" in path.relative_to(root).parts:
+            continue
+        try:
+            data = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            continue
+        if isinstance(data, dict) and all(k in data for k in _SUMMARY_KEYS):
+            found.append(path)
+    return found
+
+
 def _run_dirs(root: Path) -> list[Path]:
     found = {p.parent for p in root.rglob("summary.json")}
     found |= {p.parent.parent for p in root.rglob(".hydra/config.yaml")}
@@ -258,6 +293,17 @@ def load_runs(
         if label is not None:
             run.label = label(run)
         runs.append(run)
+    for path in _summary_copies(root) if root.is_dir() else []:
+        summary = json.loads(path.read_text())
+        info = summary.get("provenance", {})
+        settings = {**info.get("settings_differing_from_defaults", {}), **info.get("task_settings", {})}
+        run = RunLog(path, summary["variant"], summary["task"], int(summary["seed"]),
+                     list(summary["evals"]), _nest(settings), complete=True, settings_only=True)
+        if not run.evals:
+            continue
+        if label is not None:
+            run.label = label(run)
+        runs.append(run)
     return sorted(runs, key=lambda r: (r.label, r.task, r.seed))
 
 
@@ -289,11 +335,18 @@ def config_label(keys: Sequence[str], *, names: dict[str, str] | None = None) ->
         for key in keys:
             if run.config.get("algorithm") == "sac" and key.startswith(_HAS_ONLY):
                 continue  # flat SAC has no options, skills or scheduler: no such setting
-            if key.split(".")[0] in own_sections and key.split(".")[0] not in run.config and run.config:
+            if run.settings_only:
+                # a summary copy records no section at its defaults: only the algorithm
+                # tells whether the run has the section at all
+                if run.config.get("algorithm", "has") != "has" and key.startswith(_HAS_ONLY):
+                    continue
+            elif key.split(".")[0] in own_sections and key.split(".")[0] not in run.config and run.config:
                 continue  # another algorithm's section: the run has none
             value = run.config
             for part in key.split("."):
                 value = value.get(part) if isinstance(value, dict) else None
+            if value is None and run.settings_only:
+                value = "default"
             parts.append(f"{short.get(key, key.rsplit('.', 1)[-1])}={value}")
         return "+".join(parts)
 

@@ -1,6 +1,7 @@
 """Results tables from training runs: per variant, mean ± std over seeds.
 
-Reads the ``summary.json`` files that ``recipes/train.py`` writes. The success rate of a run
+Reads the ``summary.json`` files that ``recipes/train.py`` writes (or copies of them under
+other names, as ``docs/results/`` keeps them). The success rate of a run
 is the mean over its evaluations (the paper's "success rate"); the terminal success rate
 the mean over its last 10% of evaluations. The time to a success level is the first
 evaluation at or above it, in env steps (:func:`steps_to_threshold`) and in training wall
