@@ -64,6 +64,7 @@ FLOPS = {
     "TorchRL SACLoss (stock, via FlatSACAgent)": lambda b: sac_like_flops(OBS, ACT, 0, b),
     "TorchRL SACLoss + fused Adam (the flat baseline)": lambda b: sac_like_flops(OBS, ACT, 0, b),
     "plain-PyTorch SAC (fused Adam)": lambda b: sac_like_flops(OBS, ACT, 0, b),
+    "flat SAC, FastSACLoss (optim.fast_sac=true)": lambda b: sac_like_flops(OBS, ACT, 0, b),
     "HAS low level (SAC on r_in)": lambda b: sac_like_flops(OBS, ACT, OPT, b)
     + mlp_flops(STATE, OPT, b),  # the intrinsic reward's discriminator pass
     # Eq. 6 evaluates the target critics at o_t as well as at o+
@@ -77,11 +78,14 @@ FLOPS["HAS full step (one of each)"] = lambda b: sum(
 
 
 def low_batch(b: int) -> TensorDict:
+    # the option bookkeeping that anchored skills read (the state at the option's start)
+    option = {"option_origin": torch.randn(b, STATE), "prev_option": torch.rand(b, OPT) * 2 - 1,
+              "is_init": torch.zeros(b, 1, dtype=torch.bool)}
     return TensorDict({
         "observation": torch.randn(b, OBS), "state": torch.randn(b, STATE),
-        "option": torch.rand(b, OPT) * 2 - 1, "action": torch.rand(b, ACT) * 2 - 1,
+        "option": torch.rand(b, OPT) * 2 - 1, "action": torch.rand(b, ACT) * 2 - 1, **option,
         "next": {"observation": torch.randn(b, OBS), "state": torch.randn(b, STATE),
-                 "option": torch.rand(b, OPT) * 2 - 1,
+                 "option": torch.rand(b, OPT) * 2 - 1, **{k: v.clone() for k, v in option.items()},
                  "option_end": torch.zeros(b, 1, dtype=torch.bool),
                  "done": torch.zeros(b, 1, dtype=torch.bool),
                  "terminated": torch.zeros(b, 1, dtype=torch.bool),
@@ -90,20 +94,18 @@ def low_batch(b: int) -> TensorDict:
 
 
 def high_batch(b: int) -> TensorDict:
-    td = low_batch(b)
-    td["prev_option"] = torch.rand(b, OPT) * 2 - 1
-    td["is_init"] = torch.zeros(b, 1, dtype=torch.bool)
-    return td
+    return low_batch(b)
 
 
-def stock_sac(b: int, fused_adam: bool = False):
+def stock_sac(b: int, fused_adam: bool = False, fast_loss: bool = False):
     """TorchRL's SACLoss update as FlatSACAgent runs it; ``fused_adam=False``: with torch's
-    default (foreach) Adam, i.e. what a TorchRL user gets without choosing."""
+    default (foreach) Adam, i.e. what a TorchRL user gets without choosing; ``fast_loss``:
+    the same agent through FastSACLoss (``optim.fast_sac=true``)."""
     from torchrl.data import Bounded
 
     from torchrl_has.agents.sac import FlatSACAgent, SACConfig
 
-    agent = FlatSACAgent(SACConfig(hidden=(HID, HID)), OBS, Bounded(-1.0, 1.0, shape=(ACT,)))
+    agent = FlatSACAgent(SACConfig(hidden=(HID, HID), fast_loss=fast_loss), OBS, Bounded(-1.0, 1.0, shape=(ACT,)))
     if not fused_adam:
         agent.optimizers["sac"] = torch.optim.Adam(agent.loss.parameters(), lr=3e-4)
     batch = low_batch(b)
@@ -165,7 +167,10 @@ def has_learners(b: int):
     from torchrl_has.agents.has import HASAgent, HASConfig
     from torchrl_has.config import NetworkConfig
 
-    config = HASConfig(network=NetworkConfig(hidden=(HID, HID)))
+    from torchrl_has.settings import replace_settings
+
+    # today's defaults otherwise (anchored 3-D skills would shrink the option inputs)
+    config = replace_settings(HASConfig(network=NetworkConfig(hidden=(HID, HID))), {"scheduler.option_dim": OPT})
     agent = HASAgent(config, OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)))
     reference = HASAgent(config, OBS, STATE, Bounded(-1.0, 1.0, shape=(ACT,)),
                          fast_losses=False)
@@ -201,7 +206,8 @@ def main() -> None:
     cases = {"256x256 matmul": matmul_case(),
              "TorchRL SACLoss (stock, via FlatSACAgent)": stock_sac(args.batch),
              "TorchRL SACLoss + fused Adam (the flat baseline)": stock_sac(args.batch, fused_adam=True),
-             "plain-PyTorch SAC (fused Adam)": _PlainSAC(args.batch)}
+             "plain-PyTorch SAC (fused Adam)": _PlainSAC(args.batch),
+             "flat SAC, FastSACLoss (optim.fast_sac=true)": stock_sac(args.batch, fused_adam=True, fast_loss=True)}
     cases.update(has_learners(args.batch))
     rates = interleaved_rates(cases, args.n, args.rounds)
     gflops = 2 * 256**3 * MATMULS * rates.pop("256x256 matmul") / 1e9

@@ -9,7 +9,9 @@ from torchrl.data import Bounded
 
 from torchrl_has import _keys
 from torchrl_has.agents.has import HASAgent, HASConfig
-from torchrl_has.objectives.fast import FastSACLoss
+from torchrl_has.agents.sac import FlatSACAgent, SACConfig
+from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
+from torchrl.objectives import SoftUpdate
 from torchrl_has.settings import replace_settings
 
 B, OBS, ACT, OPT = 32, 7, 3, 4
@@ -135,12 +137,51 @@ def test_a_different_seed_changes_the_sampled_losses():
     assert not torch.equal(a, fast(_batch())["loss_actor"])
 
 
+@pytest.mark.parametrize("bounds", [(-1.0, 1.0), (-2.0, 0.5)])
+def test_flat_sacs_fast_path_gives_torchrls_sac_loss_and_gradients(bounds):
+    # the flat baseline's own TorchRL SACLoss (reward "reward", terminated "terminated")
+    torch.manual_seed(0)
+    agent = FlatSACAgent(SACConfig(hidden=(24, 24)), OBS, Bounded(*bounds, shape=(ACT,)))
+    loss = agent.loss
+    with torch.no_grad():
+        for p in loss.target_qvalue_network_params.values(True, True):
+            p.add_(0.1 * torch.randn_like(p))
+        loss.log_alpha.fill_(-0.7)
+    td = _batch()
+    ref_out, ref_grads = _losses_and_grads(loss, loss, td)
+    fast_out, fast_grads = _losses_and_grads(loss, FastSACLoss(loss), td)
+    for key, value in ref_out.items():
+        torch.testing.assert_close(fast_out[key], value, rtol=1e-5, atol=1e-6, msg=key)
+    assert fast_grads.keys() == ref_grads.keys() and len(ref_grads) >= 7
+    for name, grad in ref_grads.items():
+        assert grad.abs().sum() > 0, name
+        torch.testing.assert_close(fast_grads[name], grad, rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_flat_sac_takes_the_fast_path_when_asked():
+    spec = Bounded(-1.0, 1.0, shape=(ACT,))
+    stock = FlatSACAgent(SACConfig(hidden=(24, 24)), OBS, spec)
+    fast = FlatSACAgent(SACConfig(hidden=(24, 24), fast_loss=True), OBS, spec)
+    assert stock._loss_path is stock.loss and type(stock.target_updaters["sac"]) is SoftUpdate
+    assert isinstance(fast._loss_path, FastSACLoss) and isinstance(fast.target_updaters["sac"], ForeachSoftUpdate)
+    # an update through it trains the loss's own parameters (on raw observations, which
+    # the agent standardises)
+    td = _batch()
+    td.set(_keys.OBSERVATION, 3.0 * td.get(_keys.OBSERVATION_NORM) + 1.0)
+    td.set(("next", _keys.OBSERVATION), 3.0 * td.get(("next", _keys.OBSERVATION_NORM)) + 1.0)
+    fast.observe(td)
+    before = [p.detach().clone() for p in fast.loss.parameters()]
+    out = fast.update("sac", td)
+    assert set(out) == {"loss_actor", "loss_qvalue", "alpha"}
+    assert any(not torch.equal(a, b) for a, b in zip(before, fast.loss.parameters()))
+
+
 def test_other_losses_are_refused():
-    from torchrl.objectives import SACLoss
+    from torchrl.objectives import TD3Loss
 
     agent = _agent()
-    with pytest.raises(TypeError, match="LowLevelSACLoss or HighLevelSACLoss"):
-        FastSACLoss(SACLoss(agent.intra_policy, agent.low_loss.qvalue_network))
+    with pytest.raises(TypeError, match="LowLevelSACLoss, a HighLevelSACLoss or TorchRL's SACLoss"):
+        FastSACLoss(TD3Loss(agent.intra_policy, agent.low_loss.qvalue_network, action_spec=Bounded(-1.0, 1.0, shape=(ACT,))))
 
 
 def test_foreach_soft_update_gives_the_targets_of_torchrl_soft_update():

@@ -133,6 +133,10 @@ class OptimConfig:
             HAS's learners keep TorchRL's default.
         gamma_high: HAS's discount per decision; gamma_low: per env step (flat SAC's).
         tau: soft target update rate.
+        fast_sac: flat SAC's losses through
+            :class:`~torchrl_has.objectives.fast.FastSACLoss` (the same math on plain
+            tensors, about 1.5x faster per update here; ``docs/PERFORMANCE.md``), as HAS's
+            learners always take them; ``False``: TorchRL's ``SACLoss`` as it is.
     """
 
     lr: float = 3e-4
@@ -144,6 +148,7 @@ class OptimConfig:
     gamma_high: float = 0.99
     gamma_low: float = 0.99
     tau: float = 0.005
+    fast_sac: bool = False
 
     def validate(self) -> None:
         for name in ("low_updates_per_frame", "high_updates_per_frame", "discriminator_updates_per_frame"):

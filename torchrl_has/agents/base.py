@@ -131,6 +131,10 @@ def check_only_sac_settings(cfg: TrainConfig) -> None:
         raise ConfigError("optim.target_entropy", cfg.optim.target_entropy,
                           "null unless algorithm='sac' (the entropy target is flat SAC's "
                           "setting; HAS's learners keep TorchRL's)", related=("algorithm",))
+    if cfg.optim.fast_sac:
+        raise ConfigError("optim.fast_sac", cfg.optim.fast_sac,
+                          "false unless algorithm='sac' (flat SAC's switch; HAS's learners "
+                          "always take the fast path)", related=("algorithm",))
     if cfg.action_repeat > 1:
         raise ConfigError("action_repeat", cfg.action_repeat,
                           "1 with algorithm='has' (SACR's repeat needs algorithm='sac'; HAS "

@@ -24,6 +24,7 @@ from torchrl_has.data.transitions import DEFAULT_EXCLUDE
 from torchrl_has.envs import make_env
 from torchrl_has.modules import ObservationNorm, make_critic
 from torchrl_has.modules._nets import NormalHead
+from torchrl_has.objectives.fast import FastSACLoss, ForeachSoftUpdate
 
 
 @dataclass
@@ -37,6 +38,9 @@ class SACConfig:
     alpha_init: float = 0.1
     # None: TorchRL's -dim(A)
     target_entropy: float | None = None
+    # the losses through FastSACLoss and the targets through ForeachSoftUpdate (the same
+    # math on plain tensors, tests/test_fast_loss.py); False: TorchRL's SACLoss as it is
+    fast_loss: bool = False
 
     def validate(self) -> None:
         if not 0.0 < self.gamma <= 1.0:
@@ -90,7 +94,9 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         _ = self.loss.target_entropy  # registers its buffer now, for load_state_dict
         self.actor = actor
         self.policy = TensorDictSequential(self.obs_norm, actor)
-        self.target_updaters = {"sac": SoftUpdate(self.loss, tau=config.tau)}
+        self._loss_path = FastSACLoss(self.loss) if config.fast_loss else self.loss
+        updater = ForeachSoftUpdate if config.fast_loss else SoftUpdate
+        self.target_updaters = {"sac": updater(self.loss, tau=config.tau)}
         self.optimizers = {"sac": adam(self.loss.parameters(), config.lr)}
 
     def observe(self, batch: TensorDictBase) -> None:
@@ -108,7 +114,7 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
     def update(self, name: str, batch: TensorDictBase) -> dict[str, float]:
         self.obs_norm(batch)
-        out = self.loss(batch)
+        out = self._loss_path(batch)
         optimizer_step(name, self.optimizers[name], out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"])
         self.target_updaters[name].step()
         return {
@@ -130,7 +136,8 @@ def _make_env(cfg, *, seed: int, num_envs: int):
 def _make_agent(cfg, env) -> FlatSACAgent:
     optim = cfg.optim
     sac = SACConfig(hidden=tuple(cfg.network.hidden), gamma=optim.gamma_low, tau=optim.tau, lr=optim.lr,
-                    alpha_init=optim.alpha_init, target_entropy=optim.target_entropy)
+                    alpha_init=optim.alpha_init, target_entropy=optim.target_entropy,
+                    fast_loss=optim.fast_sac)
     return FlatSACAgent(sac, env.observation_spec[_keys.OBSERVATION].shape[-1], env.full_action_spec[_keys.ACTION])
 
 

@@ -1,5 +1,5 @@
-"""Fast paths for the two HAS SAC losses and for TD3 (HIRO, HRAC): the same math on
-plain tensors.
+"""Fast paths for the two HAS SAC losses, flat SAC's and TD3's (HIRO, HRAC): the same math
+on plain tensors.
 
 TorchRL's ``SACLoss`` spends most of an update on this CPU in TensorDict bookkeeping
 (profiled on this CPU: its forward pass took about twice as long as its backward).
@@ -42,7 +42,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.modules import TanhModule
 from torchrl.modules.distributions import TanhNormal
-from torchrl.objectives import SoftUpdate, TD3Loss
+from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import distance_loss
 
@@ -53,20 +53,24 @@ from torchrl_has.objectives.low_level import LowLevelSACLoss
 
 
 class FastSACLoss:
-    """``loss(tensordict)`` of a low- or high-level HAS SAC loss, without TensorDict overhead.
+    """``loss(tensordict)`` of a low- or high-level HAS SAC loss, or of the flat baseline's
+    TorchRL ``SACLoss``, without TensorDict overhead.
 
     Args:
-        loss: a :class:`LowLevelSACLoss` or :class:`HighLevelSACLoss` built on this
-            library's networks (``make_intra_option_policy`` / ``make_option_policy``
-            actors, ``make_critic`` twin critics), with smooth-L1 critic loss and TD(0).
+        loss: a :class:`LowLevelSACLoss`, a :class:`HighLevelSACLoss` or a plain
+            ``SACLoss`` (flat SAC's, :class:`~torchrl_has.agents.sac.FlatSACAgent`) built on
+            this library's networks (``make_intra_option_policy`` / ``make_option_policy``
+            or ``NormalHead`` actors, ``make_critic`` twin critics), with smooth-L1 critic
+            loss and TD(0).
 
     Returns (when called): a dict with ``loss_actor``, ``loss_qvalue``, ``loss_alpha`` and
     ``alpha``, as the loss's own output.
     """
 
     def __init__(self, loss: LowLevelSACLoss | HighLevelSACLoss) -> None:
-        if not isinstance(loss, (LowLevelSACLoss, HighLevelSACLoss)):
-            raise TypeError(f"FastSACLoss takes a LowLevelSACLoss or HighLevelSACLoss, got {type(loss).__name__}")
+        if not (isinstance(loss, (LowLevelSACLoss, HighLevelSACLoss)) or type(loss) is SACLoss):
+            raise TypeError("FastSACLoss takes a LowLevelSACLoss, a HighLevelSACLoss or TorchRL's "
+                            f"SACLoss, got {type(loss).__name__}")
         if loss.loss_function != "smooth_l1" or type(loss.value_estimator).__name__ != "TD0Estimator":
             raise ValueError("FastSACLoss reproduces the smooth-L1 critic loss with a TD(0) target only")
         if loss.skip_done_states or loss.reduction != "mean":
