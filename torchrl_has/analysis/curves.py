@@ -210,18 +210,6 @@ def _evals_from_csv(run_dir: Path) -> list[dict]:
             if SUCCESS in by_step[step]]
 
 
-def _nest(flat: dict) -> dict:
-    """``{"a.b": 1}`` -> ``{"a": {"b": 1}}``."""
-    out: dict = {}
-    for key, value in flat.items():
-        node = out
-        *parents, last = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[last] = value
-    return out
-
-
 def _summary_copies(root: Path) -> list[Path]:
     """JSON files below ``root`` that are run summaries under another name than
     ``summary.json`` (the copies kept in ``docs/results/``)."""
@@ -293,6 +281,8 @@ def load_runs(
         if label is not None:
             run.label = label(run)
         runs.append(run)
+    from torchrl_has.train.config import _nest
+
     for path in _summary_copies(root) if root.is_dir() else []:
         summary = json.loads(path.read_text())
         info = summary.get("provenance", {})
