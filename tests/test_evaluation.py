@@ -88,3 +88,26 @@ def test_a_time_limit_shorter_than_the_episode_is_refused_not_looped_on():
     still = lambda td: td.set("action", torch.zeros(*td.batch_size, 2))  # noqa: E731
     with pytest.raises(ValueError, match="no episode ended within max_episode_steps=5"):
         evaluate(still, env, episodes=2, max_episode_steps=5)
+
+
+def test_the_literal_success_reads_the_last_reward_and_counts_a_waived_penalty():
+    from tensordict import TensorDict
+
+    from torchrl_has import _keys
+    from torchrl_has.evaluation import episode_metrics
+
+    def episode(inside, waived=()):
+        t = torch.tensor(inside, dtype=torch.bool).unsqueeze(-1)
+        reward = (~t).float() * -0.1
+        reward[list(waived)] = 0.0  # the contact reading: the object moved on these steps
+        return TensorDict({"next": {_keys.IS_SUCCESS: t, _keys.REWARD: reward}}, [len(inside)])
+
+    goal = [episode([0, 1, 1]), episode([0, 1, 0]), episode([0, 0, 0])]
+    m = episode_metrics(goal)
+    # under the goal reward the two readings agree
+    assert m["literal_success_rate"] == m["success_rate"] == pytest.approx(1 / 3)
+    # the object moved on the last step of the failed episode: literally a success
+    contact = [episode([0, 1, 1]), episode([0, 1, 0], waived=[2]), episode([0, 0, 0], waived=[1])]
+    m = episode_metrics(contact)
+    assert m["success_rate"] == pytest.approx(1 / 3)
+    assert m["literal_success_rate"] == pytest.approx(2 / 3)

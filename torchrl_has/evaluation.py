@@ -39,15 +39,24 @@ def episode_metrics(episodes: list[TensorDictBase]) -> dict[str, float]:
     it held (over the episodes that reached it; absent if none did): a policy that finds the
     goal but drifts off it again has a reach rate above its success rate and a hold rate
     below 1.
+
+    ``literal_success_rate`` is Sec. 4.1's success read literally: "successful if it is not
+    punished at the end of the maximum episode step", the share of episodes whose last
+    reward is no penalty. Under the goal reward it is the success rate; under
+    ``env.reward=contact`` it also counts an episode whose last step moves the object.
     """
     if not episodes:
         return {}
     inside = [ep.get(("next", _keys.IS_SUCCESS)).reshape(-1).bool() for ep in episodes]
     success = [float(h[-1]) for h in inside]
-    returns = [float(ep.get(("next", _keys.REWARD)).sum()) for ep in episodes]
+    rewards = [ep.get(("next", _keys.REWARD)).reshape(-1) for ep in episodes]
+    returns = [float(r.sum()) for r in rewards]
+    # the penalty is -reward_scale (0.1); a float tolerance far below it
+    unpunished = [float(r[-1] > -1e-6) for r in rewards]
     held = [h[int(h.nonzero()[0]):].float().mean().item() for h in inside if h.any()]
     metrics = {
         "success_rate": sum(success) / len(success),
+        "literal_success_rate": sum(unpunished) / len(unpunished),
         "reach_rate": len(held) / len(episodes),
         "return": sum(returns) / len(returns),
         "episode_length": sum(ep.numel() for ep in episodes) / len(episodes),
