@@ -16,7 +16,8 @@ sb3-contrib 2.9.2). Evaluation: ``--eval-episodes`` deterministic episodes every
 ``--eval-every`` env steps on a second env seeded ``seed + 10000``; the success of an episode
 is the env's ``is_success`` at its last step. Writes ``OUT/evals.csv`` (step, success, wall
 clock) and, every ``--save-every`` steps, ``OUT/model.zip`` and ``OUT/replay.pkl``;
-``--resume`` continues from them.
+``--resume`` continues from them; ``--chance`` replays the zero action on each evaluation's
+episodes (``OUT/chance.csv``).
 
     OMP_NUM_THREADS=1 VENV/bin/python sb3_reference.py --out DIR --steps 200000 --seed 0
 """
@@ -82,6 +83,28 @@ class Evaluations(BaseCallback):
         return True
 
 
+class _Zero:
+    def __init__(self, env):
+        self.shape = env.action_space.shape
+
+    def predict(self, obs, deterministic=True):
+        return np.zeros(self.shape, dtype=np.float32), None
+
+
+def chance(args) -> None:
+    """The zero action on each evaluation's episodes (the same reset seeds): the chance level
+    that an evaluation of OUT/evals.csv is to be read against."""
+    env = gym.make("FetchPush-v4")
+    with open(os.path.join(args.out, "evals.csv")) as f:
+        steps = [int(r["step"]) for r in csv.DictReader(f)]
+    with open(os.path.join(args.out, "chance.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "zero_action_success"])
+        for step in steps:
+            w.writerow([step, evaluate(_Zero(env), env, args.eval_episodes, args.seed + 10000 + step)])
+    print(f"chance for {len(steps)} evaluations: {os.path.join(args.out, 'chance.csv')}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True)
@@ -99,10 +122,15 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--save-every", type=int, default=25_000)
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--chance", action="store_true",
+                   help="only replay the zero action on the episodes of OUT/evals.csv (chance.csv)")
     args = p.parse_args()
     torch.set_num_threads(1)
     os.makedirs(args.out, exist_ok=True)
     gym.register_envs(gymnasium_robotics)
+    if args.chance:
+        chance(args)
+        return
     env = gym.make("FetchPush-v4")
     eval_env = gym.make("FetchPush-v4")
     cls = SAC
