@@ -111,16 +111,20 @@ def test_unknown_setting_values_are_refused_by_name(setting, value):
         replace_settings(HASConfig(), {setting: value}).validate()
 
 
-def test_the_action_scale_shrinks_the_skills_action_box():
-    agent = _agent(**{"low_level.action_scale": 0.25})
+def _saturated_action(agent) -> torch.Tensor:
+    """The skills' deterministic action with their mean driven far out: tanh saturates, the
+    action sits at the skills' bound."""
     td = _steps(torch.zeros(3))
     td[_keys.OPTION] = td[_keys.PREV_OPTION]
     with torch.no_grad():
-        # drive the mean far out: tanh saturates, the action sits at the shrunk bound
         for p in agent.intra_policy.parameters():
             p.fill_(5.0)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            action = agent.policy(td)[_keys.ACTION]
+            return agent.policy(td)[_keys.ACTION]
+
+
+def test_the_action_scale_shrinks_the_skills_action_box():
+    action = _saturated_action(_agent(**{"low_level.action_scale": 0.25}))
     torch.testing.assert_close(action, torch.full_like(action, 0.25), atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="low_level.action_scale"):
         replace_settings(HASConfig(), {"low_level.action_scale": 0.0}).validate()
@@ -145,13 +149,7 @@ def test_an_agent_built_without_a_task_takes_the_fetch_box():
     # HASConfig() outside a run names no task: half the box, the Fetch value
     agent = _agent()
     assert agent.config.low_level.action_scale is None and agent.config.low_level.scale == DEFAULT_ACTION_SCALE == 0.5
-    td = _steps(torch.zeros(3))
-    td[_keys.OPTION] = td[_keys.PREV_OPTION]
-    with torch.no_grad():
-        for p in agent.intra_policy.parameters():
-            p.fill_(5.0)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            action = agent.policy(td)[_keys.ACTION]
+    action = _saturated_action(agent)
     torch.testing.assert_close(action, torch.full_like(action, 0.5), atol=1e-4, rtol=0)
     assert TrainConfig(algorithm="sac").resolved().low_level is None
 

@@ -210,24 +210,6 @@ def _evals_from_csv(run_dir: Path) -> list[dict]:
             if SUCCESS in by_step[step]]
 
 
-def _summary_copies(root: Path) -> list[Path]:
-    """JSON files below ``root`` that are run summaries under another name than
-    ``summary.json`` (the copies kept in ``docs/results/``)."""
-    from torchrl_has.analysis.results import _SUMMARY_KEYS
-
-    found = []
-    for path in sorted(root.rglob("*.json")):
-        if path.name == "summary.json" or "wandb" in path.relative_to(root).parts:
-            continue
-        try:
-            data = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            continue
-        if isinstance(data, dict) and all(k in data for k in _SUMMARY_KEYS):
-            found.append(path)
-    return found
-
-
 def _run_dirs(root: Path) -> list[Path]:
     found = {p.parent for p in root.rglob("summary.json")}
     found |= {p.parent.parent for p in root.rglob(".hydra/config.yaml")}
@@ -276,24 +258,21 @@ def load_runs(
                          complete=False)
         else:
             continue
-        if not run.evals:
-            continue
-        if label is not None:
-            run.label = label(run)
         runs.append(run)
+    # copies of summaries under other names (docs/results/): only their recorded settings
+    from torchrl_has.analysis.results import recorded_settings, summary_files
     from torchrl_has.train.config import _nest
 
-    for path in _summary_copies(root) if root.is_dir() else []:
-        summary = json.loads(path.read_text())
-        info = summary.get("provenance", {})
-        settings = {**info.get("settings_differing_from_defaults", {}), **info.get("task_settings", {})}
-        run = RunLog(path, summary["variant"], summary["task"], int(summary["seed"]),
-                     list(summary["evals"]), _nest(settings), complete=True, settings_only=True)
-        if not run.evals:
+    for path, summary in summary_files(root) if root.is_dir() else []:
+        if path.name == "summary.json" or "wandb" in path.relative_to(root).parts:
             continue
-        if label is not None:
+        runs.append(RunLog(path, summary["variant"], summary["task"], int(summary["seed"]),
+                           list(summary["evals"]), _nest(recorded_settings(summary)),
+                           complete=True, settings_only=True))
+    runs = [run for run in runs if run.evals]
+    if label is not None:
+        for run in runs:
             run.label = label(run)
-        runs.append(run)
     return sorted(runs, key=lambda r: (r.label, r.task, r.seed))
 
 

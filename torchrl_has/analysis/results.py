@@ -21,11 +21,12 @@ from pathlib import Path
 _SUMMARY_KEYS = ("variant", "task", "seed", "evals")
 
 
-def load_summaries(root: str | Path) -> list[dict]:
-    """Every run summary below ``root``, sorted by (variant, task, seed): the
-    ``summary.json`` of each run directory, and copies of them under other names (the
-    ``<variant>_s<seed>.json`` files of ``docs/results/``); other JSON files are skipped."""
-    runs = []
+def summary_files(root: str | Path) -> list[tuple[Path, dict]]:
+    """``(path, summary)`` of every run summary below ``root``: the ``summary.json`` of each
+    run directory, and copies of them under other names (the ``<variant>_s<seed>.json``
+    files of ``docs/results/``); other JSON files are skipped, a broken ``summary.json`` is
+    an error."""
+    found = []
     for path in sorted(Path(root).rglob("*.json")):
         try:
             data = json.loads(path.read_text())
@@ -34,8 +35,22 @@ def load_summaries(root: str | Path) -> list[dict]:
                 raise
             continue
         if isinstance(data, dict) and all(k in data for k in _SUMMARY_KEYS):
-            runs.append(data)
+            found.append((path, data))
+    return found
+
+
+def load_summaries(root: str | Path) -> list[dict]:
+    """Every run summary below ``root`` (:func:`summary_files`), sorted by (variant, task, seed)."""
+    runs = [data for _, data in summary_files(root)]
     return sorted(runs, key=lambda r: (r["variant"], r["task"], r["seed"]))
+
+
+def recorded_settings(run: dict) -> dict:
+    """The settings a summary records by recipe key: those that differed from the defaults,
+    and those whose default depends on the task at the value the run used (none for
+    summaries that predate the record)."""
+    info = run.get("provenance", {})
+    return {**info.get("settings_differing_from_defaults", {}), **info.get("task_settings", {})}
 
 
 THRESHOLD = 0.9
@@ -85,9 +100,7 @@ def _settings(run: dict) -> dict:
     the task at the value it used (from its provenance record; none for summaries that
     predate it), less those that do not change what it learns. With the task's values a run
     at today's per-task default groups with an older run that set the same value."""
-    info = run.get("provenance", {})
-    settings = {**info.get("settings_differing_from_defaults", {}), **info.get("task_settings", {})}
-    return {k: v for k, v in settings.items() if not k.startswith(_NOT_A_CONDITION)}
+    return {k: v for k, v in recorded_settings(run).items() if not k.startswith(_NOT_A_CONDITION)}
 
 
 def _conditions(runs: list[dict]) -> list[str]:
