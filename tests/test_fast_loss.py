@@ -57,7 +57,7 @@ def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
     total = sum(w * out[k] for w, k in zip(weights, ("loss_actor", "loss_qvalue", "loss_alpha")) if w)
     total.backward()
     grads = {name: p.grad.clone() for name, p in loss.named_parameters() if p.grad is not None}
-    return {k: out[k].detach().clone() for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha")}, grads
+    return {k: out[k].detach().clone() for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")}, grads
 
 
 @pytest.mark.parametrize("level", ["low", "high"])
@@ -172,7 +172,7 @@ def test_flat_sac_takes_the_fast_path_when_asked():
     fast.observe(td)
     before = [p.detach().clone() for p in fast.loss.parameters()]
     out = fast.update("sac", td)
-    assert set(out) == {"loss_actor", "loss_qvalue", "alpha"}
+    assert set(out) == {"loss_actor", "loss_qvalue", "alpha", "entropy"}
     assert any(not torch.equal(a, b) for a, b in zip(before, fast.loss.parameters()))
 
 

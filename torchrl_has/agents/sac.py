@@ -121,6 +121,8 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             "loss_actor": out["loss_actor"].item(),
             "loss_qvalue": out["loss_qvalue"].item(),
             "alpha": out["alpha"].item(),
+            # the policy's entropy estimate, -log pi(a|s) on the batch: what alpha is tuned to
+            "entropy": out["entropy"].item(),
         }
 
 

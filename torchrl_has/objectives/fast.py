@@ -63,8 +63,8 @@ class FastSACLoss:
             or ``NormalHead`` actors, ``make_critic`` twin critics), with smooth-L1 critic
             loss and TD(0).
 
-    Returns (when called): a dict with ``loss_actor``, ``loss_qvalue``, ``loss_alpha`` and
-    ``alpha``, as the loss's own output.
+    Returns (when called): a dict with ``loss_actor``, ``loss_qvalue``, ``loss_alpha``,
+    ``alpha`` and ``entropy`` (the batch's mean of -log pi), as the loss's own output.
     """
 
     def __init__(self, loss: LowLevelSACLoss | HighLevelSACLoss) -> None:
@@ -197,7 +197,7 @@ class FastSACLoss:
         loss_actor = (alpha * log_prob - q_new).mean()
         loss_alpha = (-loss.log_alpha * (log_prob.detach() + loss.target_entropy)).mean()
         return {"loss_actor": loss_actor, "loss_qvalue": loss_qvalue, "loss_alpha": loss_alpha,
-                "alpha": alpha}
+                "alpha": alpha, "entropy": -log_prob.detach().mean()}
 
 
 class FastTD3Loss:
