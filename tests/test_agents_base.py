@@ -51,3 +51,27 @@ def test_every_registered_section_has_its_slot_in_the_run_settings():
         for name, cls in entry.sections.items():
             assert name in fields and hints[name] == cls | None, (entry.name, name)
             assert getattr(TrainConfig(algorithm=entry.name), name) == cls()
+
+
+@pytest.mark.parametrize("observation_norm", [True, False])
+def test_flat_sac_reads_the_raw_observation_when_its_norm_is_off(observation_norm):
+    import torch
+    from tensordict import TensorDict
+
+    from torchrl_has import _keys
+
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "network.hidden": (8,),
+                                           "network.observation_norm": observation_norm})
+    env = make_train_env(cfg, seed=0, num_envs=1)
+    try:
+        agent = make_agent(env, cfg)
+        obs = env.reset().get(_keys.OBSERVATION)
+    finally:
+        env.close()
+    batch = TensorDict({_keys.OBSERVATION: 4.0 * obs + 3.0}, obs.shape[:-1])
+    agent.observe(TensorDict({_keys.OBSERVATION: torch.randn(64, obs.shape[-1])}, [64]))
+    net_input = agent.policy(batch).get(_keys.OBSERVATION_NORM)
+    if observation_norm:
+        assert not torch.allclose(net_input, batch.get(_keys.OBSERVATION))
+    else:
+        torch.testing.assert_close(net_input, batch.get(_keys.OBSERVATION))

@@ -158,3 +158,16 @@ def test_observation_norm_update_reads_root_key_only():
     norm.update(td)
     assert norm.norm.mean.item() == pytest.approx(2.0)
     assert norm.norm.var.item() == pytest.approx(1.0)
+
+
+def test_a_disabled_observation_norm_passes_the_raw_observation_through():
+    # large values that the enabled norm would clip at 5: the disabled one keeps them
+    x = torch.from_numpy(data(40)) * 10.0
+    td = TensorDict({"observation": x.clone(), "next": {"observation": x + 1.0}}, [40])
+    norm = ObservationNorm(3, enabled=False)
+    norm.update(td)
+    assert norm.norm.count.item() == 0  # no statistics kept
+    out = norm(td)
+    torch.testing.assert_close(out["observation_norm"], x)
+    torch.testing.assert_close(out["next", "observation_norm"], x + 1.0)
+    assert (x.abs() > 5).any()

@@ -167,9 +167,13 @@ class NetworkConfig:
     """Attributes:
         hidden: hidden layer sizes of every network (HAS's skills and discriminator may
             take their own: ``low_level.hidden``, ``discriminator.hidden``).
+        observation_norm: flat SAC's networks read the observation standardised by running
+            statistics and clipped (the HER recipe's); ``False``: the raw observation. The
+            other algorithms always standardise.
     """
 
     hidden: tuple[int, ...] = (256, 256)
+    observation_norm: bool = True
 
     def validate(self) -> None:
         check_hidden("hidden", self.hidden)

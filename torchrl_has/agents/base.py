@@ -135,6 +135,10 @@ def check_only_sac_settings(cfg: TrainConfig) -> None:
         raise ConfigError("optim.fast_sac", cfg.optim.fast_sac,
                           "false unless algorithm='sac' (flat SAC's switch; HAS's learners "
                           "always take the fast path)", related=("algorithm",))
+    if not cfg.network.observation_norm:
+        raise ConfigError("network.observation_norm", cfg.network.observation_norm,
+                          "true unless algorithm='sac' (flat SAC's switch; the other "
+                          "algorithms always standardise)", related=("algorithm",))
     if cfg.action_repeat > 1:
         raise ConfigError("action_repeat", cfg.action_repeat,
                           "1 with algorithm='has' (SACR's repeat needs algorithm='sac'; HAS "

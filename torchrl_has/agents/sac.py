@@ -41,6 +41,8 @@ class SACConfig:
     # the losses through FastSACLoss and the targets through ForeachSoftUpdate (the same
     # math on plain tensors, tests/test_fast_loss.py); False: TorchRL's SACLoss as it is
     fast_loss: bool = False
+    # False: the networks read the raw observation (the norm passes it through unchanged)
+    observation_norm: bool = True
 
     def validate(self) -> None:
         if not 0.0 < self.gamma <= 1.0:
@@ -68,7 +70,7 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
         self.config = config
         hidden = tuple(config.hidden)
         act_dim = action_spec.shape[-1]
-        self.obs_norm = ObservationNorm(obs_dim)
+        self.obs_norm = ObservationNorm(obs_dim, enabled=config.observation_norm)
         actor = ProbabilisticActor(
             TensorDictModule(
                 NormalHead(obs_dim, act_dim, hidden),
@@ -139,7 +141,7 @@ def _make_agent(cfg, env) -> FlatSACAgent:
     optim = cfg.optim
     sac = SACConfig(hidden=tuple(cfg.network.hidden), gamma=optim.gamma_low, tau=optim.tau, lr=optim.lr,
                     alpha_init=optim.alpha_init, target_entropy=optim.target_entropy,
-                    fast_loss=optim.fast_sac)
+                    fast_loss=optim.fast_sac, observation_norm=cfg.network.observation_norm)
     return FlatSACAgent(sac, env.observation_spec[_keys.OBSERVATION].shape[-1], env.full_action_spec[_keys.ACTION])
 
 

@@ -89,6 +89,8 @@ class ObservationNorm(TensorDictModuleBase):
         out_key: where the standardised observation is written.
         clip: clip of the standardised values.
         center: subtract the running mean (``False``: only divide by the std, so 0 stays 0).
+        enabled: ``False``: ``out_key`` gets the raw observation and no statistics are kept
+            up to date, so a learner can be run on raw inputs without rewiring its keys.
 
     Example:
         >>> from tensordict import TensorDict
@@ -107,20 +109,26 @@ class ObservationNorm(TensorDictModuleBase):
         clip: float = 5.0,
         *,
         center: bool = True,
+        enabled: bool = True,
     ) -> None:
         super().__init__()
         self.in_keys = [in_key]
         self.out_keys = [out_key]
+        self.enabled = bool(enabled)
         self.norm = RunningNorm(obs_dim, clip=clip, center=center)
 
     def update(self, tensordict: TensorDictBase) -> None:
         """Adds the raw observations of a collected batch to the statistics."""
-        self.norm.update(tensordict.get(self.in_keys[0]))
+        if self.enabled:
+            self.norm.update(tensordict.get(self.in_keys[0]))
+
+    def _standardise(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x) if self.enabled else x
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         in_key, out_key = self.in_keys[0], self.out_keys[0]
-        tensordict.set(out_key, self.norm(tensordict.get(in_key)))
+        tensordict.set(out_key, self._standardise(tensordict.get(in_key)))
         nxt = tensordict.get("next", None)
         if nxt is not None and in_key in nxt.keys(True):
-            nxt.set(out_key, self.norm(nxt.get(in_key)))
+            nxt.set(out_key, self._standardise(nxt.get(in_key)))
         return tensordict
