@@ -75,3 +75,23 @@ def test_flat_sac_reads_the_raw_observation_when_its_norm_is_off(observation_nor
         assert not torch.allclose(net_input, batch.get(_keys.OBSERVATION))
     else:
         torch.testing.assert_close(net_input, batch.get(_keys.OBSERVATION))
+
+
+def test_flat_sacs_reward_scale_reaches_its_env_and_its_relabelling():
+    import torch
+
+    from torchrl_has import _keys
+    from torchrl_has.train.factories import make_buffer
+
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "network.hidden": (8,),
+                                           "env.reward_scale": 1.0, "her.enabled": True})
+    env = make_train_env(cfg, seed=0, num_envs=1)
+    try:
+        rewards = env.rollout(20, break_when_any_done=False).get(("next", _keys.REWARD))
+        agent = make_agent(env, cfg)
+    finally:
+        env.close()
+    assert set(rewards.unique().tolist()) <= {-1.0, 0.0} and (rewards == -1.0).any()
+    assert make_buffer(cfg, agent, "sac").goal_reward.reward_scale == 1.0
+    assert torch.equal(make_buffer(TrainConfig(algorithm="sac", her=cfg.her), agent, "sac").goal_reward(
+        torch.zeros(1, 2), torch.ones(2)), torch.tensor([[-0.1]]))

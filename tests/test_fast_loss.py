@@ -137,17 +137,21 @@ def test_a_different_seed_changes_the_sampled_losses():
     assert not torch.equal(a, fast(_batch())["loss_actor"])
 
 
+@pytest.mark.parametrize("critic_loss", ["smooth_l1", "l2"])
 @pytest.mark.parametrize("bounds", [(-1.0, 1.0), (-2.0, 0.5)])
-def test_flat_sacs_fast_path_gives_torchrls_sac_loss_and_gradients(bounds):
+def test_flat_sacs_fast_path_gives_torchrls_sac_loss_and_gradients(bounds, critic_loss):
     # the flat baseline's own TorchRL SACLoss (reward "reward", terminated "terminated")
     torch.manual_seed(0)
-    agent = FlatSACAgent(SACConfig(hidden=(24, 24)), OBS, Bounded(*bounds, shape=(ACT,)))
+    agent = FlatSACAgent(SACConfig(hidden=(24, 24), critic_loss=critic_loss), OBS, Bounded(*bounds, shape=(ACT,)))
     loss = agent.loss
+    assert loss.loss_function == critic_loss
     with torch.no_grad():
         for p in loss.target_qvalue_network_params.values(True, True):
             p.add_(0.1 * torch.randn_like(p))
         loss.log_alpha.fill_(-0.7)
     td = _batch()
+    # TD errors beyond 1, where smooth-L1 and L2 differ
+    td.set(("next", _keys.REWARD), 3.0 * td.get(("next", _keys.REWARD)))
     ref_out, ref_grads = _losses_and_grads(loss, loss, td)
     fast_out, fast_grads = _losses_and_grads(loss, FastSACLoss(loss), td)
     for key, value in ref_out.items():

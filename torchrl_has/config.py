@@ -41,6 +41,9 @@ class EnvConfig:
             Sec. 4.1) or ``"contact"`` (also no penalty on steps that move the object: the
             sentence read literally; object tasks, without hindsight relabelling); see
             :class:`~torchrl_has.transforms.ObjectContactReward`.
+        reward_scale: the penalty per step while the goal does not hold (the paper's 0.1;
+            1.0 is the env's own -1 / 0). Flat SAC only: the other algorithms' settings
+            (the incentive's size, HAS's entropy coefficients) were chosen at 0.1.
         max_episode_steps: the time limit in env steps (``None``: the task's, 50 on Fetch).
             With the option step ``k`` not dividing it, an episode's last segment is shorter
             than ``k``; 51 with ``k = 3`` gives every segment ``k`` steps, as SACR's repeat
@@ -50,11 +53,13 @@ class EnvConfig:
     task: str = "FetchReach"
     num_envs: int = 1
     reward: Literal[REWARDS] = "goal"
+    reward_scale: float = 0.1
     max_episode_steps: int | None = None
 
     def validate(self) -> None:
         _canonical_task(self.task)
         check_positive_int("num_envs", self.num_envs)
+        check_range("reward_scale", self.reward_scale, 0, low_open=True)
         if self.max_episode_steps is not None:
             check_positive_int("max_episode_steps", self.max_episode_steps)
 
@@ -133,6 +138,9 @@ class OptimConfig:
             HAS's learners keep TorchRL's default.
         gamma_high: HAS's discount per decision; gamma_low: per env step (flat SAC's).
         tau: soft target update rate.
+        critic_loss: flat SAC's critic loss, TorchRL's ``loss_function``: ``"smooth_l1"``
+            (TorchRL's default and HAS's) or ``"l2"`` (the squared error, as most SAC
+            implementations use).
         fast_sac: flat SAC's losses through
             :class:`~torchrl_has.objectives.fast.FastSACLoss` (the same math on plain
             tensors, about 1.5x faster per update here; ``docs/PERFORMANCE.md``), as HAS's
@@ -148,6 +156,7 @@ class OptimConfig:
     gamma_high: float = 0.99
     gamma_low: float = 0.99
     tau: float = 0.005
+    critic_loss: Literal["smooth_l1", "l2"] = "smooth_l1"
     fast_sac: bool = False
 
     def validate(self) -> None:

@@ -135,6 +135,13 @@ def check_only_sac_settings(cfg: TrainConfig) -> None:
         raise ConfigError("optim.fast_sac", cfg.optim.fast_sac,
                           "false unless algorithm='sac' (flat SAC's switch; HAS's learners "
                           "always take the fast path)", related=("algorithm",))
+    if cfg.optim.critic_loss != "smooth_l1":
+        raise ConfigError("optim.critic_loss", cfg.optim.critic_loss,
+                          "'smooth_l1' unless algorithm='sac' (flat SAC's switch)", related=("algorithm",))
+    if cfg.env.reward_scale != 0.1:
+        raise ConfigError("env.reward_scale", cfg.env.reward_scale,
+                          "0.1 unless algorithm='sac' (the other algorithms' settings were chosen "
+                          "at the paper's scale)", related=("algorithm",))
     if not cfg.network.observation_norm:
         raise ConfigError("network.observation_norm", cfg.network.observation_norm,
                           "true unless algorithm='sac' (flat SAC's switch; the other "

@@ -41,6 +41,8 @@ class SACConfig:
     # the losses through FastSACLoss and the targets through ForeachSoftUpdate (the same
     # math on plain tensors, tests/test_fast_loss.py); False: TorchRL's SACLoss as it is
     fast_loss: bool = False
+    # TorchRL's loss_function of the critics: "smooth_l1" (its default) or "l2"
+    critic_loss: str = "smooth_l1"
     # False: the networks read the raw observation (the norm passes it through unchanged)
     observation_norm: bool = True
 
@@ -91,6 +93,7 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             alpha_init=config.alpha_init,
             delay_qvalue=True,
             target_entropy="auto" if config.target_entropy is None else float(config.target_entropy),
+            loss_function=config.critic_loss,
         )
         self.loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
         _ = self.loss.target_entropy  # registers its buffer now, for load_state_dict
@@ -131,6 +134,7 @@ class FlatSACAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 def _make_env(cfg, *, seed: int, num_envs: int):
     """SACR: the action repeated ``action_repeat`` env steps, rewards summed."""
     env = make_env(cfg.env.task, seed=seed, num_envs=num_envs, reward=cfg.env.reward,
+                   reward_scale=cfg.env.reward_scale,
                    max_episode_steps=cfg.env.max_episode_steps)
     if cfg.action_repeat > 1:
         env.append_transform(FrameSkipTransform(cfg.action_repeat))
@@ -141,7 +145,8 @@ def _make_agent(cfg, env) -> FlatSACAgent:
     optim = cfg.optim
     sac = SACConfig(hidden=tuple(cfg.network.hidden), gamma=optim.gamma_low, tau=optim.tau, lr=optim.lr,
                     alpha_init=optim.alpha_init, target_entropy=optim.target_entropy,
-                    fast_loss=optim.fast_sac, observation_norm=cfg.network.observation_norm)
+                    fast_loss=optim.fast_sac, observation_norm=cfg.network.observation_norm,
+                    critic_loss=optim.critic_loss)
     return FlatSACAgent(sac, env.observation_spec[_keys.OBSERVATION].shape[-1], env.full_action_spec[_keys.ACTION])
 
 

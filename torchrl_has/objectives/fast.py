@@ -60,8 +60,8 @@ class FastSACLoss:
         loss: a :class:`LowLevelSACLoss`, a :class:`HighLevelSACLoss` or a plain
             ``SACLoss`` (flat SAC's, :class:`~torchrl_has.agents.sac.FlatSACAgent`) built on
             this library's networks (``make_intra_option_policy`` / ``make_option_policy``
-            or ``NormalHead`` actors, ``make_critic`` twin critics), with smooth-L1 critic
-            loss and TD(0).
+            or ``NormalHead`` actors, ``make_critic`` twin critics), with a smooth-L1 or L2
+            critic loss and TD(0).
 
     Returns (when called): a dict with ``loss_actor``, ``loss_qvalue``, ``loss_alpha``,
     ``alpha`` and ``entropy`` (the batch's mean of -log pi), as the loss's own output.
@@ -71,8 +71,8 @@ class FastSACLoss:
         if not (isinstance(loss, (LowLevelSACLoss, HighLevelSACLoss)) or type(loss) is SACLoss):
             raise TypeError("FastSACLoss takes a LowLevelSACLoss, a HighLevelSACLoss or TorchRL's "
                             f"SACLoss, got {type(loss).__name__}")
-        if loss.loss_function != "smooth_l1" or type(loss.value_estimator).__name__ != "TD0Estimator":
-            raise ValueError("FastSACLoss reproduces the smooth-L1 critic loss with a TD(0) target only")
+        if loss.loss_function not in ("smooth_l1", "l2") or type(loss.value_estimator).__name__ != "TD0Estimator":
+            raise ValueError("FastSACLoss reproduces the smooth-L1 or L2 critic loss with a TD(0) target only")
         if loss.skip_done_states or loss.reduction != "mean":
             raise ValueError("FastSACLoss needs skip_done_states=False and reduction='mean'")
         self.loss = loss
@@ -189,7 +189,7 @@ class FastSACLoss:
         target = self._target(td, self._sample)
 
         pred = stacked_mlp(online, self._critic_input(td, ())).squeeze(-1)
-        loss_qvalue = F.smooth_l1_loss(pred, target.expand_as(pred), reduction="none").sum(0).mean()
+        loss_qvalue = distance_loss(pred, target.expand_as(pred), loss_function=loss.loss_function).sum(0).mean()
 
         action, log_prob = self._sample(self._get(td, (), self.actor_keys))
         detached = [(w.detach(), b.detach()) for w, b in online]

@@ -54,7 +54,7 @@ def make_buffer(cfg: TrainConfig, agent: Agent, name: str, read_keys=None) -> Te
         capacity, read_keys=read_keys)
     if relabel:
         return GoalRelabelBuffer(
-            GoalReward(cfg.env.task), her_ratio=her.share, strategy=her.strategy,
+            GoalReward(cfg.env.task, cfg.env.reward_scale), her_ratio=her.share, strategy=her.strategy,
             segment=name == "high", drop_cut=agent.relabel_drops_cut(name), storage=storage,
             batch_size=batch_size,
         )
