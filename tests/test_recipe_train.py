@@ -100,6 +100,10 @@ def test_a_resumed_sac_run_stays_the_sac_run_it_was(stopped_run, tmp_path):
     assert len(steps) == len(set(steps))
 
 
+# the sections of the checkpoint config before the settings were nested (LEGACY_FIELDS)
+KEPT_OLD_SECTIONS = ("agent", "her", "hiro", "moc", "adinfo")
+
+
 def _as_written_before_the_sections(run_dir: Path) -> None:
     """Rewrites ``run_dir``'s checkpoint and ``.hydra/config.yaml`` in the form the code up
     to commit a82926a wrote them: the flat checkpoint config (version 1, T as
@@ -129,6 +133,8 @@ def _as_written_before_the_sections(run_dir: Path) -> None:
     state = read_checkpoint(run_dir / CHECKPOINT)
     old = {new: old for old, new in LEGACY_FIELDS.items()}
     config = {old.get(k, k): v for k, v in flat(state["config"]).items() if k not in algorithm_sections()}
+    # settings added since then lived in sections that form did not have: absent there
+    config = {k: v for k, v in config.items() if "." not in k or k.split(".")[0] in KEPT_OLD_SECTIONS}
     config["agent.total_steps"] = state.pop("horizon")
     config.update({r.field: r.value for r in RETIRED.values()})
     state["config"], state["version"] = nest(config), 1
