@@ -62,7 +62,7 @@ def _losses_and_grads(loss, compute, td, weights=(1.0, 1.0, 1.0)):
 
 @pytest.mark.parametrize("level", ["low", "high"])
 @pytest.mark.parametrize("case", ["default", "unit_box", "saturated", "bounds", "q_gap", "anchored",
-                                  "target_incentive"])
+                                  "target_incentive", "l2"])
 def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # "saturated": the actor's locations pushed far out, so tanh clamps many samples;
     # "bounds": actions in [-2, 0.5], which adds the affine map and its log-Jacobian;
@@ -72,12 +72,14 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
     # switch); "unit_box": the low level acts in the whole [-1, 1] box (no affine map);
     # "anchored": both critics read the option's displacement, the high level's set to 0
     # where it scores a new option; "target_incentive": the target's beta shifted by
-    # the acting incentive (+0.3 at t = 0)
+    # the acting incentive (+0.3 at t = 0); "l2": the squared-error critic loss, with TD
+    # errors beyond 1, where it and smooth-L1 differ
     whole_box = {"low_level.action_scale": 1.0}
     config = {"bounds": whole_box, "unit_box": whole_box, "saturated": whole_box,
               "q_gap": {"scheduler.beta_scale": "q_gap"}, "anchored": {"discriminator.input": "displacement"},
               "target_incentive": {"scheduler.incentive_in_target": True, "scheduler.incentive_sign": 1,
-                                   "scheduler.eta": 0.3}}.get(case, {})
+                                   "scheduler.eta": 0.3},
+              "l2": {"optim.critic_loss": "l2"}}.get(case, {})
     agent = _agent(-2.0, 0.5, **config) if case == "bounds" else _agent(**config)
     loss = getattr(agent, f"{level}_loss")
     scale = getattr(loss, "gap_scale", None)
@@ -98,6 +100,10 @@ def test_fast_path_gives_the_reference_losses_and_gradients(level, case):
             last = [m for m in loss.actor_network.modules() if isinstance(m, torch.nn.Linear)][-1]
             last.weight.mul_(40.0)
     td = _batch()
+    assert loss.loss_function == ("l2" if case == "l2" else "smooth_l1")
+    if case == "l2":
+        for key in (_keys.REWARD, _keys.INTRINSIC_REWARD):
+            td.set(("next", key), 3.0 * td.get(("next", key)))
     ref_out, ref_grads = _losses_and_grads(loss, compute(loss), td)
     ref_scale = None if scale is None else scale.value().clone()
     fast_out, fast_grads = _losses_and_grads(loss, compute(FastSACLoss(loss)), td)

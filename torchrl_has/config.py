@@ -42,8 +42,11 @@ class EnvConfig:
             sentence read literally; object tasks, without hindsight relabelling); see
             :class:`~torchrl_has.transforms.ObjectContactReward`.
         reward_scale: the penalty per step while the goal does not hold (the paper's 0.1;
-            1.0 is the env's own -1 / 0). Flat SAC only: the other algorithms' settings
-            (the incentive's size, HAS's entropy coefficients) were chosen at 0.1.
+            1.0 is the env's own -1 / 0). Flat SAC and HAS (its high level's reward; the
+            skills' intrinsic reward is the discriminator's) take it; the other algorithms'
+            settings were chosen at 0.1 and refuse another. ``optim.alpha_init`` is on the
+            reward's scale; HAS's switch (``scheduler.beta_scale=q_gap``) and incentive
+            (added to the switch probability) do not read it.
         max_episode_steps: the time limit in env steps (``None``: the task's, 50 on Fetch).
             With the option step ``k`` not dividing it, an episode's last segment is shorter
             than ``k``; 51 with ``k = 3`` gives every segment ``k`` steps, as SACR's repeat
@@ -138,9 +141,9 @@ class OptimConfig:
             HAS's learners keep TorchRL's default.
         gamma_high: HAS's discount per decision; gamma_low: per env step (flat SAC's).
         tau: soft target update rate.
-        critic_loss: flat SAC's critic loss, TorchRL's ``loss_function``: ``"smooth_l1"``
-            (TorchRL's default and HAS's) or ``"l2"`` (the squared error, as most SAC
-            implementations use).
+        critic_loss: the SAC critics' loss (flat SAC's and every HAS learner's), TorchRL's
+            ``loss_function``: ``"smooth_l1"`` (TorchRL's default) or ``"l2"`` (the
+            squared error, as most SAC implementations use).
         fast_sac: flat SAC's losses through
             :class:`~torchrl_has.objectives.fast.FastSACLoss` (the same math on plain
             tensors, about 1.5x faster per update here; ``docs/PERFORMANCE.md``), as HAS's
@@ -176,9 +179,10 @@ class NetworkConfig:
     """Attributes:
         hidden: hidden layer sizes of every network (HAS's skills and discriminator may
             take their own: ``low_level.hidden``, ``discriminator.hidden``).
-        observation_norm: flat SAC's networks read the observation standardised by running
-            statistics and clipped (the HER recipe's); ``False``: the raw observation. The
-            other algorithms always standardise.
+        observation_norm: the networks read the observation standardised by running
+            statistics and clipped (the HER recipe's); ``False``: the raw observation (flat
+            SAC and HAS, whose skills then read the raw state; the anchored skills'
+            displacement keeps its scaling). The other algorithms always standardise.
     """
 
     hidden: tuple[int, ...] = (256, 256)

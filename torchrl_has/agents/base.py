@@ -125,8 +125,11 @@ def algorithm(name: str) -> Algorithm:
     return ALGORITHMS[name]
 
 
-def check_only_sac_settings(cfg: TrainConfig) -> None:
-    """The settings only flat SAC takes are at their defaults (every other algorithm's check)."""
+def check_only_sac_settings(cfg: TrainConfig, *, conventions: bool = False) -> None:
+    """The settings only flat SAC takes are at their defaults (every other algorithm's check).
+
+    ``conventions``: the algorithm also takes the reward's scale, the critic loss and raw
+    observations (HAS does; :func:`check_conventions_settings`)."""
     if cfg.optim.target_entropy is not None:
         raise ConfigError("optim.target_entropy", cfg.optim.target_entropy,
                           "null unless algorithm='sac' (the entropy target is flat SAC's "
@@ -135,21 +138,28 @@ def check_only_sac_settings(cfg: TrainConfig) -> None:
         raise ConfigError("optim.fast_sac", cfg.optim.fast_sac,
                           "false unless algorithm='sac' (flat SAC's switch; HAS's learners "
                           "always take the fast path)", related=("algorithm",))
-    if cfg.optim.critic_loss != "smooth_l1":
-        raise ConfigError("optim.critic_loss", cfg.optim.critic_loss,
-                          "'smooth_l1' unless algorithm='sac' (flat SAC's switch)", related=("algorithm",))
-    if cfg.env.reward_scale != 0.1:
-        raise ConfigError("env.reward_scale", cfg.env.reward_scale,
-                          "0.1 unless algorithm='sac' (the other algorithms' settings were chosen "
-                          "at the paper's scale)", related=("algorithm",))
-    if not cfg.network.observation_norm:
-        raise ConfigError("network.observation_norm", cfg.network.observation_norm,
-                          "true unless algorithm='sac' (flat SAC's switch; the other "
-                          "algorithms always standardise)", related=("algorithm",))
+    if not conventions:
+        check_conventions_settings(cfg)
     if cfg.action_repeat > 1:
         raise ConfigError("action_repeat", cfg.action_repeat,
                           "1 with algorithm='has' (SACR's repeat needs algorithm='sac'; HAS "
                           "repeats options via k)", related=("algorithm",))
+
+
+def check_conventions_settings(cfg: TrainConfig) -> None:
+    """The reward's scale, the critic loss and the observation's standardisation are at
+    their defaults: the algorithms other than flat SAC and HAS keep them there."""
+    if cfg.optim.critic_loss != "smooth_l1":
+        raise ConfigError("optim.critic_loss", cfg.optim.critic_loss,
+                          "'smooth_l1' unless algorithm is 'sac' or 'has'", related=("algorithm",))
+    if cfg.env.reward_scale != 0.1:
+        raise ConfigError("env.reward_scale", cfg.env.reward_scale,
+                          "0.1 unless algorithm is 'sac' or 'has' (the other algorithms' settings "
+                          "were chosen at the paper's scale)", related=("algorithm",))
+    if not cfg.network.observation_norm:
+        raise ConfigError("network.observation_norm", cfg.network.observation_norm,
+                          "true unless algorithm is 'sac' or 'has' (the other algorithms always "
+                          "standardise)", related=("algorithm",))
 
 
 # --- shared by the agents ----------------------------------------------------------------------

@@ -370,11 +370,14 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
     def _build_norms(self, obs_dim: int, state_dim: int) -> tuple[str, int]:
         """The input norms (and anchored skills' displacements); returns the low level's
         input key and size."""
-        self.obs_norm = ObservationNorm(obs_dim)
+        # network.observation_norm=false: every network reads the raw observation (state)
+        standardise = self.config.network.observation_norm
+        self.obs_norm = ObservationNorm(obs_dim, enabled=standardise)
         # goal-free skills: the low level reads the standardised state instead
         goal_free = self.config.low_level.input == "state"
         self.state_norm = (
-            ObservationNorm(state_dim, in_key=_keys.STATE, out_key=_keys.STATE_NORM) if goal_free else None
+            ObservationNorm(state_dim, in_key=_keys.STATE, out_key=_keys.STATE_NORM, enabled=standardise)
+            if goal_free else None
         )
         # anchored skills: both levels' critics and the low level's actor also read how far
         # the option has gone (the standardised displacement since its start; uncentred, so
@@ -412,6 +415,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                 self.termination_network,
                 num_options=n,
                 alpha_init=config.optim.alpha_init,
+                loss_function=config.optim.critic_loss,
             )
             self.termination = HASTermination(termination_network=self.termination_network, **termination_kwargs)
             if scheduler.termination == "learned":
@@ -428,6 +432,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
                 # static scheduling never keeps an option at a decision: its V(s') is o+'s
                 **scheduler.high_loss_kwargs(),
                 alpha_init=config.optim.alpha_init,
+                loss_function=config.optim.critic_loss,
             )
             self.termination = HASTermination.from_loss(
                 self.high_loss, in_target=scheduler.incentive_in_target, **termination_kwargs
@@ -456,6 +461,7 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
             action_spec=low_spec,
             alpha_init=config.optim.alpha_init if low_alpha is None else low_alpha,
             fixed_alpha=low_alpha is not None,
+            loss_function=config.optim.critic_loss,
         )
         self.low_loss.make_value_estimator(ValueEstimators.TD0, gamma=config.optim.gamma_low)
         self.discriminator = OptionDiscriminator(
@@ -672,9 +678,10 @@ class HASAgent(AgentDefaultsMixin, OptimizersMixin, nn.Module):
 
 
 def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int, reward: str = "goal",
-                 max_episode_steps: int | None = None):
+                 max_episode_steps: int | None = None, reward_scale: float = 0.1):
     """The task's env with the HAS scheduler transform appended."""
-    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward, max_episode_steps=max_episode_steps)
+    env = make_env(task, seed=seed, num_envs=num_envs, reward=reward, max_episode_steps=max_episode_steps,
+                   reward_scale=reward_scale)
     scheduler = agent.scheduler
     # anchored skills: the env carries each option's origin state too
     origin = _keys.STATE if agent.discriminator.input == "displacement" else None
@@ -685,7 +692,7 @@ def make_has_env(task: str, agent: HASConfig, *, seed: int, num_envs: int, rewar
 
 def _make_env(cfg, *, seed: int, num_envs: int):
     return make_has_env(cfg.env.task, HASConfig.of(cfg), seed=seed, num_envs=num_envs, reward=cfg.env.reward,
-                        max_episode_steps=cfg.env.max_episode_steps)
+                        max_episode_steps=cfg.env.max_episode_steps, reward_scale=cfg.env.reward_scale)
 
 
 def build_has_agent(config: HASConfig, env, *, segment_goals: bool = False) -> HASAgent:
@@ -700,7 +707,8 @@ def _make_agent(cfg, env) -> HASAgent:
 
 
 def _validate(cfg) -> None:
-    check_only_sac_settings(cfg)
+    # HAS takes the reward's scale, the critic loss and raw observations as flat SAC does
+    check_only_sac_settings(cfg, conventions=True)
     HASConfig.of(cfg).validate()
 
 
