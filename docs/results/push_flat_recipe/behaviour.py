@@ -1,6 +1,7 @@
-"""Behaviour over training of one of this library's flat runs, from its checkpoint's replay
-buffer: the columns of `behaviour_columns.py`, per 10k collected env steps (the same figures
-`sb3_behaviour.py` reads from the outside reference).
+"""Behaviour over training of one of this library's runs, from its checkpoint's replay buffer
+of env steps (flat SAC's, or HAS's low level's): the columns of `behaviour_columns.py`, per
+10k collected env steps (the same figures `sb3_behaviour.py` reads from the outside
+reference).
 
     python behaviour.py RUN_DIR --out NAME_behaviour.json
 """
@@ -24,11 +25,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     state = torch.load(args.run / "checkpoint.pt", map_location="cpu", weights_only=False)
-    rows = state["buffers"]["sac"]["_storage"]["_storage"]
+    # every env step, in collection order: flat SAC's buffer, or HAS's low level's
+    buffer = "sac" if "sac" in state["buffers"] else "low"
+    rows = state["buffers"][buffer]["_storage"]["_storage"]
     n = int(state["frames"])
     if n > rows["action"].shape[0]:
         raise SystemExit("the buffer wrapped: its rows are no longer in collection order")
-    # HER writes whole episodes: the rows are in collection order, one env
+    # HER writes whole episodes, the low level each step: collection order, one env
     get = lambda key: rows[key][:n].numpy()  # noqa: E731
     figures = windows(get("state"), get("achieved_goal"), get("next.achieved_goal"), get("action"))
     args.out.write_text(json.dumps({"run": f"{args.run.parent.name}/{args.run.name}", "steps": n,
