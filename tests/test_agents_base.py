@@ -53,96 +53,66 @@ def test_every_registered_section_has_its_slot_in_the_run_settings():
             assert getattr(TrainConfig(algorithm=entry.name), name) == cls()
 
 
+def _agent_and_rollout(algorithm: str, steps: int = 0, **overrides):
+    """An agent on the toy with ``overrides``, and a reset (``steps`` 0) or a rollout of its env."""
+    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": algorithm, "network.hidden": (8,),
+                                           **overrides})
+    env = make_train_env(cfg, seed=0, num_envs=1)
+    try:
+        td = env.reset() if steps == 0 else env.rollout(steps, break_when_any_done=False)
+        return cfg, make_agent(env, cfg), td
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("algorithm", ["sac", "has"])
 @pytest.mark.parametrize("observation_norm", [True, False])
-def test_flat_sac_reads_the_raw_observation_when_its_norm_is_off(observation_norm):
+def test_the_networks_read_the_raw_observation_when_the_norm_is_off(algorithm, observation_norm):
     import torch
     from tensordict import TensorDict
 
     from torchrl_has import _keys
 
-    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "network.hidden": (8,),
-                                           "network.observation_norm": observation_norm})
-    env = make_train_env(cfg, seed=0, num_envs=1)
-    try:
-        agent = make_agent(env, cfg)
-        obs = env.reset().get(_keys.OBSERVATION)
-    finally:
-        env.close()
-    batch = TensorDict({_keys.OBSERVATION: 4.0 * obs + 3.0}, obs.shape[:-1])
-    agent.observe(TensorDict({_keys.OBSERVATION: torch.randn(64, obs.shape[-1])}, [64]))
-    net_input = agent.policy(batch).get(_keys.OBSERVATION_NORM)
-    if observation_norm:
-        assert not torch.allclose(net_input, batch.get(_keys.OBSERVATION))
-    else:
-        torch.testing.assert_close(net_input, batch.get(_keys.OBSERVATION))
-
-
-def test_flat_sacs_reward_scale_reaches_its_env_and_its_relabelling():
-    import torch
-
-    from torchrl_has import _keys
-    from torchrl_has.train.factories import make_buffer
-
-    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "sac", "network.hidden": (8,),
-                                           "env.reward_scale": 1.0, "her.enabled": True})
-    env = make_train_env(cfg, seed=0, num_envs=1)
-    try:
-        rewards = env.rollout(20, break_when_any_done=False).get(("next", _keys.REWARD))
-        agent = make_agent(env, cfg)
-    finally:
-        env.close()
-    assert set(rewards.unique().tolist()) <= {-1.0, 0.0} and (rewards == -1.0).any()
-    assert make_buffer(cfg, agent, "sac").goal_reward.reward_scale == 1.0
-    assert torch.equal(make_buffer(TrainConfig(algorithm="sac", her=cfg.her), agent, "sac").goal_reward(
-        torch.zeros(1, 2), torch.ones(2)), torch.tensor([[-0.1]]))
-
-
-@pytest.mark.parametrize("observation_norm", [True, False])
-def test_has_networks_read_the_raw_observation_and_state_when_the_norm_is_off(observation_norm):
-    import torch
-    from tensordict import TensorDict
-
-    from torchrl_has import _keys
-
-    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "has", "network.hidden": (8,),
-                                           "network.observation_norm": observation_norm})
-    env = make_train_env(cfg, seed=0, num_envs=1)
-    try:
-        agent = make_agent(env, cfg)
-        td = env.reset()
-    finally:
-        env.close()
-    raw = {key: 4.0 * td.get(key) + 3.0 for key in (_keys.OBSERVATION, _keys.STATE)}
+    _, agent, td = _agent_and_rollout(algorithm, **{"network.observation_norm": observation_norm})
+    # HAS's goal-free skills read the state through a norm of their own
+    pairs, norms = [(_keys.OBSERVATION, _keys.OBSERVATION_NORM)], [agent.obs_norm]
+    if algorithm == "has":
+        pairs.append((_keys.STATE, _keys.STATE_NORM))
+        norms = agent._norms()
+        assert len(norms) == 2
+    raw = {key: 4.0 * td.get(key) + 3.0 for key, _ in pairs}
     stats = TensorDict({key: torch.randn(64, v.shape[-1]) for key, v in raw.items()}, [64])
-    for norm in agent._norms():  # observe()'s statistics, without its displacement's inputs
+    for norm in norms:  # observe()'s statistics, without HAS's displacement inputs
         norm.update(stats)
-    assert len(agent._norms()) == 2  # the goal-free skills' state norm too
-    normed = agent.normalize(TensorDict(raw, td.batch_size))
-    for key, out in ((_keys.OBSERVATION, _keys.OBSERVATION_NORM), (_keys.STATE, _keys.STATE_NORM)):
+    normed = agent.normalize(TensorDict(raw, td.batch_size)) if algorithm == "has" else agent.policy(
+        TensorDict(raw, td.batch_size))
+    for key, out in pairs:
         if observation_norm:
             assert not torch.allclose(normed.get(out), raw[key]), key
         else:
             torch.testing.assert_close(normed.get(out), raw[key], msg=key)
 
 
-def test_has_takes_the_reward_scale_in_its_env_and_relabelling_and_the_critic_loss_in_both_levels():
+@pytest.mark.parametrize(("algorithm", "buffer"), [("sac", "sac"), ("has", "high")])
+def test_the_reward_scale_reaches_the_env_and_the_relabelling(algorithm, buffer):
     import torch
 
     from torchrl_has import _keys
     from torchrl_has.train.factories import make_buffer
 
-    cfg = replace_settings(TrainConfig(), {"env.task": "PointMass", "algorithm": "has", "network.hidden": (8,),
-                                           "env.reward_scale": 1.0, "her.enabled": True,
-                                           "optim.critic_loss": "l2"})
-    env = make_train_env(cfg, seed=0, num_envs=1)
-    try:
-        rewards = env.rollout(20, break_when_any_done=False).get(("next", _keys.REWARD))
-        agent = make_agent(env, cfg)
-    finally:
-        env.close()
+    cfg, agent, rollout = _agent_and_rollout(algorithm, 20, **{"env.reward_scale": 1.0, "her.enabled": True})
+    rewards = rollout.get(("next", _keys.REWARD))
     assert set(rewards.unique().tolist()) <= {-1.0, 0.0} and (rewards == -1.0).any()
-    assert make_buffer(cfg, agent, "high").goal_reward.reward_scale == 1.0
+    assert make_buffer(cfg, agent, buffer).goal_reward.reward_scale == 1.0
+    assert torch.equal(make_buffer(TrainConfig(algorithm=algorithm, her=cfg.her), agent, buffer).goal_reward(
+        torch.zeros(1, 2), torch.ones(2)), torch.tensor([[-0.1]]))
+
+
+def test_has_takes_the_critic_loss_in_both_levels():
+    _, agent, _ = _agent_and_rollout("has", **{"optim.critic_loss": "l2"})
     assert agent.high_loss.loss_function == agent.low_loss.loss_function == "l2"
+    _, agent, _ = _agent_and_rollout("has")
+    assert agent.high_loss.loss_function == agent.low_loss.loss_function == "smooth_l1"
 
 
 @pytest.mark.parametrize("name", ["hiro", "moc", "ppo", "adinfo"])
