@@ -1,5 +1,5 @@
 """Per-run figures of FetchPush runs that were stopped before their end (no summary.json):
-the evaluations, the tuned entropy coefficient and the share of steps that moved the object,
+the evaluations, the tuned entropy coefficient (HAS: its high level's) and the share of steps that moved the object,
 read from the run's CSV scalars. One JSON per run directory given.
 
     python extract.py RUN_DIR [RUN_DIR ...] --out DIR
@@ -32,7 +32,8 @@ def main() -> None:
     for run in args.runs:
         evals = scalar(run, "eval/success_rate")
         success = [v for _, v in evals]
-        alpha = dict(scalar(run, "train/sac/alpha"))
+        # flat SAC's coefficient, or HAS's high level's
+        alpha = dict(scalar(run, "train/sac/alpha" if any(run.glob("csv/*/scalars/train/sac")) else "train/high/alpha"))
         figures = {
             "run": f"{run.parent.name}/{run.name}",
             "last_evaluation_at": evals[-1][0],
